@@ -1,0 +1,55 @@
+"""`go1-stl` command line: one subcommand per module in `go1_stl.commands`."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import Sequence
+
+# name -> module implementing `HELP`, `add_arguments(parser)` and `run(args) -> int`.
+SUBCOMMANDS: dict[str, str] = {
+    "robot": "go1_stl.commands.robot",
+}
+
+
+class UserError(Exception):
+    """A mistake in the user's input; reported as one line, without a traceback."""
+
+
+def _user_error_types() -> tuple[type[BaseException], ...]:
+    from go1_stl.observation import LayoutMismatch
+    from robots.go1.scenes import RobotModelError
+
+    return (UserError, RobotModelError, LayoutMismatch, FileNotFoundError)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="go1-stl",
+        description="Train, export, evaluate and deploy Unitree Go1 policies with STL-PbRL.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, module_name in SUBCOMMANDS.items():
+        module = importlib.import_module(module_name)
+        cmd = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(cmd)
+        cmd.set_defaults(_run=module.run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except _user_error_types() as err:
+        print(f"go1-stl {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"go1-stl {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Robot descriptions used by go1-stl (one package per robot)."""

@@ -1,0 +1,93 @@
+"""Closed-form leg kinematics of the Go1 (numbers from `constants`), in numpy.
+
+Leg frame conventions: the hip joint rolls about the trunk x axis; the thigh joint sits
+`THIGH_OFFSET_Y_M` outwards along the rolled y axis; thigh and calf pitch about y, with
+joint angle 0 meaning the link points straight down. A positive thigh angle swings the knee
+backwards; the calf angle is negative (knee bent).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robots.go1 import constants as c
+
+_SIDE_SIGN = {"FR": -1.0, "FL": 1.0, "RR": -1.0, "RL": 1.0}
+
+
+def leg_side_sign(leg: str) -> float:
+    """+1 for a left leg, -1 for a right leg."""
+    return _SIDE_SIGN[leg]
+
+
+def leg_forward(leg: str, hip: float, thigh: float, calf: float) -> np.ndarray:
+    """Foot-centre position (3,) in the trunk frame, relative to the leg's hip joint."""
+    lateral = leg_side_sign(leg) * c.THIGH_OFFSET_Y_M
+    a, b = c.THIGH_LENGTH_M, c.CALF_LENGTH_M
+    x = -a * math.sin(thigh) - b * math.sin(thigh + calf)
+    length = a * math.cos(thigh) + b * math.cos(thigh + calf)
+    y_rolled, z_rolled = lateral, -length
+    return np.array(
+        [
+            x,
+            y_rolled * math.cos(hip) - z_rolled * math.sin(hip),
+            y_rolled * math.sin(hip) + z_rolled * math.cos(hip),
+        ]
+    )
+
+
+def leg_ik(leg: str, foot_from_hip_m: np.ndarray) -> tuple[float, float, float]:
+    """(hip, thigh, calf) angles placing the foot centre at `foot_from_hip_m` (trunk frame,
+    relative to the hip joint). Raises ValueError for a point out of the leg's reach."""
+    x, y, z = (float(v) for v in foot_from_hip_m)
+    lateral = leg_side_sign(leg) * c.THIGH_OFFSET_Y_M
+    a, b = c.THIGH_LENGTH_M, c.CALF_LENGTH_M
+    yz_sq = y * y + z * z
+    if yz_sq <= lateral * lateral:
+        raise ValueError(f"{leg} foot target {foot_from_hip_m} is inside the hip offset")
+    length = math.sqrt(yz_sq - lateral * lateral)
+    hip = math.atan2(z, y) - math.atan2(-length, lateral)
+    hip = math.atan2(math.sin(hip), math.cos(hip))
+    reach_sq = x * x + length * length
+    cos_calf = (reach_sq - a * a - b * b) / (2.0 * a * b)
+    if not -1.0 <= cos_calf <= 1.0:
+        raise ValueError(f"{leg} foot target {foot_from_hip_m} is out of reach ({math.sqrt(reach_sq):.3f} m)")
+    calf = -math.acos(cos_calf)
+    thigh = math.atan2(-x, length) - math.atan2(b * math.sin(calf), a + b * math.cos(calf))
+    return hip, thigh, calf
+
+
+def rot_y(angle_rad: float) -> np.ndarray:
+    cs, sn = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[cs, 0.0, sn], [0.0, 1.0, 0.0], [-sn, 0.0, cs]])
+
+
+def stance_pose(base_height_m: float, slope_deg: float = 0.0) -> tuple[float, ...]:
+    """Joint angles (12, Unitree order) of a static stance on ground rising towards +x by
+    `slope_deg`: trunk parallel to the ground with its origin `base_height_m` above it
+    (along the ground normal), each foot vertically (along gravity) below its thigh joint.
+
+    Raises ValueError when a foot is out of reach or a joint leaves its range.
+    """
+    slope = math.radians(slope_deg)
+    trunk_to_world = rot_y(-slope)
+    normal_w = trunk_to_world @ np.array([0.0, 0.0, 1.0])
+    base_w = base_height_m * normal_w
+    pose: list[float] = []
+    for leg, hip_pos in zip(c.LEG_NAMES, c.HIP_POS_TRUNK_M):
+        thigh_joint_t = np.array(hip_pos) + np.array([0.0, leg_side_sign(leg) * c.THIGH_OFFSET_Y_M, 0.0])
+        thigh_joint_w = base_w + trunk_to_world @ thigh_joint_t
+        # Foot centre sits FOOT_RADIUS_M above the plane n.p = 0, straight below the thigh joint.
+        drop_m = (normal_w @ thigh_joint_w - c.FOOT_RADIUS_M) / normal_w[2]
+        foot_w = thigh_joint_w - np.array([0.0, 0.0, drop_m])
+        foot_t = trunk_to_world.T @ (foot_w - base_w) - np.array(hip_pos)
+        pose.extend(leg_ik(leg, foot_t))
+    for name, q, lo, hi in zip(c.JOINT_NAMES, pose, c.JOINT_LOWER_RAD, c.JOINT_UPPER_RAD):
+        if not lo <= q <= hi:
+            raise ValueError(
+                f"base height {base_height_m:.3f} m on a {slope_deg:g} deg slope needs "
+                f"{name} = {q:.3f} rad, outside [{lo}, {hi}]"
+            )
+    return tuple(pose)
