@@ -91,3 +91,13 @@ def stance_pose(base_height_m: float, slope_deg: float = 0.0) -> tuple[float, ..
                 f"{name} = {q:.3f} rad, outside [{lo}, {hi}]"
             )
     return tuple(pose)
+
+
+def reachable_level_height_range_m() -> tuple[float, float]:
+    """Trunk heights over flat ground that a level stance with feet under the thigh joints
+    reaches inside the calf's range (calf = -2 thigh for equal link lengths)."""
+    calf_lo, calf_hi = c.JOINT_LOWER_RAD[2], c.JOINT_UPPER_RAD[2]
+    reach_m = c.THIGH_LENGTH_M + c.CALF_LENGTH_M
+    lowest = reach_m * math.cos(-calf_lo / 2.0) + c.FOOT_RADIUS_M
+    highest = reach_m * math.cos(-calf_hi / 2.0) + c.FOOT_RADIUS_M
+    return lowest, highest
