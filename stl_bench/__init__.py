@@ -1,0 +1,7 @@
+"""stl_bench: Meta-world and DMControl benchmarks of STL-PbRL (SAC, PEBBLE, STL-PEBBLE, SL-SAC).
+
+Uses only `go1_stl.pbrl` from the rest of the project. Heavy modules (torch, simulators) are imported
+by the submodules that need them, so `stl_bench.envs.metaworld_env` also works where torch is absent.
+"""
+
+__version__ = "0.1.0"

@@ -1,0 +1,137 @@
+"""The configuration of one benchmark run: a frozen dataclass, resolved against the task and method
+defaults, overridable by dotted keys (`sac.batch_size=64`); a misspelt key is an error, not ignored."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from stl_bench.algorithms import algorithm_spec
+from stl_bench.sac import SACConfig
+from stl_bench.tasks import RewardLearningConfig, task_spec
+
+
+@dataclass(frozen=True)
+class STLConfig:
+    """Self-learning settings passed to the STL-PbRL core (section 3.1 of the paper)."""
+
+    fitness_reduction: str = "mean"  # F(tau) from f(s, a): "mean" or "sum" over the episode
+    teacher_beta: float = -1.0  # rationality; <= 0: perfectly rational (B-Pref)
+    teacher_gamma: float = 1.0  # myopic discount
+    teacher_skip: float = 0.0  # B-Pref eps_skip
+    teacher_equal: float = 0.0  # B-Pref eps_equal
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    suite: str
+    task: str
+    algo: str
+    total_steps: int = 1_000_000
+    feedback: int = -1  # teacher label budget; -1: the task's default
+    mistake: float = 0.0  # teacher label-flip probability
+    eval_every: int = 10_000
+    eval_episodes: int = 10
+    checkpoint_every: int = 10_000
+    seed_steps: int = -1  # -1: the method's default
+    unsupervised_steps: int = -1  # -1: the method's default
+    reset_critic_updates: int = -1  # -1: the method's default
+    entropy_k: int = 5  # PEBBLE topK
+    replay_capacity: int = -1  # -1: total_steps (B-Pref keeps every transition)
+    sac: SACConfig | None = None  # None: the task's
+    reward_learning: RewardLearningConfig | None = None  # None: the task's
+    stl: STLConfig = field(default_factory=STLConfig)
+
+    def resolved(self) -> "RunConfig":
+        """This config with every default (-1 / None) replaced by the task's or the method's value."""
+        task = task_spec(self.suite, self.task)
+        algo = algorithm_spec(self.algo)
+        cfg = dataclasses.replace(
+            self,
+            feedback=task.default_feedback if self.feedback < 0 else self.feedback,
+            seed_steps=algo.seed_steps if self.seed_steps < 0 else self.seed_steps,
+            unsupervised_steps=algo.unsupervised_steps if self.unsupervised_steps < 0 else self.unsupervised_steps,
+            reset_critic_updates=algo.reset_critic_updates if self.reset_critic_updates < 0 else self.reset_critic_updates,
+            replay_capacity=self.total_steps if self.replay_capacity < 0 else self.replay_capacity,
+            sac=self.sac or task.sac,
+            reward_learning=self.reward_learning or task.reward_learning,
+        )
+        cfg.validate()
+        return cfg
+
+    def validate(self) -> None:
+        task = task_spec(self.suite, self.task)
+        episode_steps = 500 if task.suite == "metaworld" else 1000
+        if self.total_steps <= 0:
+            raise ValueError(f"steps must be > 0, got {self.total_steps}")
+        if not 0.0 <= self.mistake <= 1.0:
+            raise ValueError(f"mistake must be in [0, 1], got {self.mistake}")
+        if self.feedback < 0:
+            raise ValueError(f"feedback must be >= 0, got {self.feedback}")
+        for name in ("eval_every", "checkpoint_every"):
+            value = getattr(self, name)
+            if value <= 0 or value % episode_steps:
+                raise ValueError(f"{name} must be a positive multiple of the {episode_steps}-step episode, got {value}")
+        if self.eval_episodes <= 0:
+            raise ValueError(f"eval_episodes must be > 0, got {self.eval_episodes}")
+
+    @property
+    def episode_steps(self) -> int:
+        return 500 if self.suite == "metaworld" else 1000
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @staticmethod
+    def from_dict(data: dict[str, Any]) -> "RunConfig":
+        data = dict(data)
+        data["sac"] = SACConfig(**data["sac"]) if data.get("sac") else None
+        data["reward_learning"] = RewardLearningConfig(**data["reward_learning"]) if data.get("reward_learning") else None
+        data["stl"] = STLConfig(**data.get("stl", {}))
+        return RunConfig(**data)
+
+
+def _cast(text: str, current: Any, key: str) -> Any:
+    if isinstance(current, bool):
+        if text.lower() not in ("true", "false", "1", "0"):
+            raise ValueError(f"override {key}: expected true/false, got {text!r}")
+        return text.lower() in ("true", "1")
+    if isinstance(current, int):
+        return int(float(text))
+    if isinstance(current, float):
+        return float(text)
+    return text
+
+
+def apply_overrides(cfg: RunConfig, overrides: Sequence[str]) -> RunConfig:
+    """Apply `section.field=value` / `field=value` overrides to a resolved config."""
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} must look like key=value (e.g. sac.batch_size=256)")
+        key, text = item.split("=", 1)
+        parts = key.strip().split(".")
+        if len(parts) == 1:
+            names = {f.name for f in dataclasses.fields(cfg) if not dataclasses.is_dataclass(getattr(cfg, f.name))}
+            if parts[0] not in names:
+                raise ValueError(f"unknown override key {key!r}; valid keys are {sorted(names)} and section.field")
+            cfg = dataclasses.replace(cfg, **{parts[0]: _cast(text, getattr(cfg, parts[0]), key)})
+        elif len(parts) == 2:
+            section, name = parts
+            sub = getattr(cfg, section, None)
+            if not dataclasses.is_dataclass(sub):
+                raise ValueError(f"unknown override section {section!r}; valid sections are ['reward_learning', 'sac', 'stl']")
+            names = {f.name for f in dataclasses.fields(sub)}
+            if name not in names:
+                raise ValueError(f"unknown override key {key!r}; valid keys of {section} are {sorted(names)}")
+            sub = dataclasses.replace(sub, **{name: _cast(text, getattr(sub, name), key)})
+            cfg = dataclasses.replace(cfg, **{section: sub})
+        else:
+            raise ValueError(f"override key {key!r} has more than one dot")
+    cfg.validate()
+    return cfg
+
+
+def config_json(cfg: RunConfig) -> str:
+    return json.dumps(cfg.to_dict(), indent=1, sort_keys=True)

@@ -1,0 +1,1 @@
+"""Benchmark environments. Submodules import their simulators lazily (see `stl_bench.envs.vec`)."""

@@ -1,0 +1,85 @@
+"""Many task instances stepped as one batch, with the per-step fitness f(s, a) of each task.
+
+All benchmark episodes have a fixed length (Meta-world 500, DMControl 1000 steps) and never end early,
+so the instances of a batch stay in lock-step: they reset together, and a run's evaluation and
+checkpoint boundaries (multiples of 10k steps) always fall between episodes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class VecStep:
+    """One step of every instance. Shapes: obs (N, obs_dim); the others (N,)."""
+
+    obs: np.ndarray
+    reward: np.ndarray  # ground-truth reward: for the teacher and for SAC only
+    fitness: np.ndarray  # per-step fitness f(s, a) of the task (see `stl_bench.tasks`)
+    success: np.ndarray  # bool; Meta-world's success indicator, DMC: speed >= target
+    episode_done: bool  # the fixed-length episode ended at this step (all instances at once)
+
+
+def metaworld_fitness(success: np.ndarray, goal_distance_m: np.ndarray) -> np.ndarray:
+    """f = 1[success] - |p_object - p_goal|_2 (metres): success dominates, distance ranks the rest."""
+    return success.astype(np.float64) - goal_distance_m
+
+
+def dmc_fitness(speed_mps: np.ndarray, target_speed_mps: float) -> np.ndarray:
+    """f = clip(v / v_target, 0, 1): the fraction of the target forward speed reached."""
+    return np.clip(speed_mps / target_speed_mps, 0.0, 1.0)
+
+
+class VecTaskEnv:
+    """N instances of one task (one per seed and parallel env), stepped in a Python loop over C physics."""
+
+    def __init__(self, suite: str, task: str, seeds: Sequence[int]) -> None:
+        if suite == "metaworld":
+            from stl_bench.envs.metaworld_env import MetaworldTask
+
+            self._tasks: list[Any] = [MetaworldTask(task, seed) for seed in seeds]
+        elif suite == "dmc":
+            from stl_bench.envs.dmc_env import DMCTask
+
+            self._tasks = [DMCTask(task, seed) for seed in seeds]
+        else:
+            raise ValueError(f"unknown suite {suite!r}; valid suites are ['dmc', 'metaworld']")
+        self.suite = suite
+        self.num_envs = len(self._tasks)
+        first = self._tasks[0]
+        self.obs_dim: int = first.obs_dim
+        self.action_dim: int = first.action_dim
+        self.episode_steps: int = first.episode_steps
+        self._episode_step = 0
+
+    def reset(self) -> np.ndarray:
+        self._episode_step = 0
+        return np.stack([task.reset() for task in self._tasks])
+
+    def step(self, actions: np.ndarray) -> VecStep:
+        if actions.shape != (self.num_envs, self.action_dim):
+            raise ValueError(f"actions must have shape {(self.num_envs, self.action_dim)}, got {actions.shape}")
+        steps = [task.step(action) for task, action in zip(self._tasks, actions)]
+        self._episode_step += 1
+        obs = np.stack([s.obs for s in steps])
+        reward = np.array([s.reward for s in steps])
+        if self.suite == "metaworld":
+            success = np.array([s.success for s in steps])
+            fitness = metaworld_fitness(success, np.array([s.goal_distance_m for s in steps]))
+        else:
+            target = self._tasks[0].spec.target_speed_mps
+            speed = np.array([s.speed_mps for s in steps])
+            success = speed >= target
+            fitness = dmc_fitness(speed, target)
+        return VecStep(obs, reward, fitness, success, self._episode_step == self.episode_steps)
+
+    def rng_states(self) -> list[Any]:
+        return [task.rng_state() for task in self._tasks]
+
+    def set_rng_states(self, states: list[Any]) -> None:
+        for task, state in zip(self._tasks, states):
+            task.set_rng_state(state)

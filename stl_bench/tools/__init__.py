@@ -1,0 +1,1 @@
+"""Scripts that produce committed reference data."""

@@ -1,0 +1,324 @@
+"""The training loop shared by every method: S seeds in lock-step, one environment and one SAC
+gradient step per seed per environment step (the B-Pref / PEBBLE protocol).
+
+Per step, in B-Pref's order: act (random during the seed steps), update (state-entropy pre-training,
+then the critic reset and reward learning, then SAC on the learned or true reward), step the
+environments, label the transition with the reward SAC trains on, store it. At the end of every
+episode: log it; every `eval_every` steps evaluate; every `checkpoint_every` steps save a checkpoint.
+Checkpoints are taken between episodes (all episodes have a fixed length), so a resumed run
+continues exactly as the uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import subprocess
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from stl_bench.algorithms import AlgorithmSpec, algorithm_spec
+from stl_bench.config import RunConfig
+from stl_bench.envs.vec import VecTaskEnv
+from stl_bench.replay import ReplayBuffer
+from stl_bench.reward_learning import SeedRewardLearner
+from stl_bench.runlog import RunLogger
+from stl_bench.sac import BatchedSAC
+
+EVAL_SEED_OFFSET = 1_000_000  # evaluation environments never share a seed with training ones
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} requested but CUDA is not available; use 'cpu' or 'auto'")
+    return torch.device(name)
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
+            cwd=Path(__file__).resolve().parent,
+        )
+        return out.stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def checkpoint_path(run_dir: Path, seeds: Sequence[int]) -> Path:
+    return run_dir / f"checkpoint-seeds{'-'.join(str(s) for s in seeds)}.pt"
+
+
+@dataclass
+class EpisodeStats:
+    """Running sums of the current training episode, per seed (numpy, shape (S,))."""
+
+    num_seeds: int
+    true_return: np.ndarray = field(init=False)
+    fitness_sum: np.ndarray = field(init=False)
+    success: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
+        self.true_return = np.zeros(self.num_seeds)
+        self.fitness_sum = np.zeros(self.num_seeds)
+        self.success = np.zeros(self.num_seeds, dtype=bool)
+
+
+class Trainer:
+    """Trains one method on one task for several seeds at once (batched networks)."""
+
+    def __init__(
+        self,
+        cfg: RunConfig,
+        seeds: Sequence[int],
+        run_dir: Path,
+        device: str = "auto",
+        tensorboard: bool = True,
+        resume: bool = False,
+    ) -> None:
+        self.cfg = cfg.resolved()
+        self.algo: AlgorithmSpec = algorithm_spec(self.cfg.algo)
+        self.seeds = tuple(int(s) for s in seeds)
+        self.num_seeds = len(self.seeds)
+        self.run_dir = Path(run_dir)
+        self.device = resolve_device(device)
+        self.checkpoint_file = checkpoint_path(self.run_dir, self.seeds)
+        self._seed_everything()
+
+        self.env = VecTaskEnv(self.cfg.suite, self.cfg.task, self.seeds)
+        eval_seeds = [EVAL_SEED_OFFSET + 1000 * s + i for s in self.seeds for i in range(self.cfg.eval_episodes)]
+        self.eval_env = VecTaskEnv(self.cfg.suite, self.cfg.task, eval_seeds)
+        obs_dim, action_dim = self.env.obs_dim, self.env.action_dim
+        self.agent = BatchedSAC(self.cfg.sac, self.num_seeds, obs_dim, action_dim, self.device, self.generator)
+        self.replay = ReplayBuffer(self.num_seeds, self.cfg.replay_capacity, obs_dim, action_dim, self.device)
+        self.reward_learners: list[SeedRewardLearner] = []
+        if self.algo.learned_reward:
+            self.reward_learners = [
+                SeedRewardLearner(self.cfg, obs_dim + action_dim, seed, self.device) for seed in self.seeds
+            ]
+
+        self.step = 0
+        self.episodes = 0
+        self._obs: np.ndarray | None = None
+        self._needs_reset = True
+        self._episode = EpisodeStats(self.num_seeds)
+        self._last_metrics: dict[str, torch.Tensor] = {}
+        self._reward_updates = 0
+        self.last_eval: list[dict[str, float]] = []
+        if resume and self.checkpoint_file.exists():
+            self.load(self.checkpoint_file)
+        self.logger = RunLogger(self.run_dir, self.seeds, self.step if resume else None, tensorboard)
+
+    # --- setup --------------------------------------------------------------------------------
+    def _seed_everything(self) -> None:
+        base = self.seeds[0]
+        random.seed(base)
+        np.random.seed(base)
+        torch.manual_seed(base)
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(int(np.random.SeedSequence(list(self.seeds)).generate_state(1)[0]))
+
+    @property
+    def reward_learning_start(self) -> int:
+        """First step at which the reward model is trained and SAC trains on it."""
+        return self.cfg.seed_steps + self.cfg.unsupervised_steps
+
+    # --- the loop -----------------------------------------------------------------------------
+    def train(
+        self,
+        until_step: int | None = None,
+        wall_budget_s: float | None = None,
+        progress: Callable[[int], None] | None = None,
+    ) -> bool:
+        """Train to `until_step` (default: the config's total). Stops early, at an episode boundary with
+        a checkpoint, once `wall_budget_s` has passed. Returns True when `until_step` was reached."""
+        until_step = self.cfg.total_steps if until_step is None else min(until_step, self.cfg.total_steps)
+        start_time = time.monotonic()
+        while self.step < until_step:
+            self._train_step()
+            if progress is not None:
+                progress(self.step)
+            if self._needs_reset:
+                self._end_episode()
+                out_of_time = wall_budget_s is not None and time.monotonic() - start_time > wall_budget_s
+                if self.step % self.cfg.checkpoint_every == 0 or self.step >= until_step or out_of_time:
+                    self.save(self.checkpoint_file)
+                if out_of_time and self.step < until_step:
+                    return False
+        return True
+
+    def _train_step(self) -> None:
+        if self._needs_reset:
+            self._obs = self.env.reset()
+            self._episode.reset()
+            self._needs_reset = False
+        obs = torch.as_tensor(self._obs, dtype=torch.float32, device=self.device)
+        if self.step < self.cfg.seed_steps:
+            action = torch.rand(obs.shape[0], self.env.action_dim, device=self.device, generator=self.generator) * 2 - 1
+        else:
+            action = self.agent.act(obs[:, None], sample=True)[:, 0]
+        self._update(self.step)
+        action_np = action.cpu().numpy()
+        result = self.env.step(action_np)
+        next_obs = torch.as_tensor(result.obs, dtype=torch.float32, device=self.device)
+        rm_input = torch.cat([obs, action], dim=-1)
+        true_reward = torch.as_tensor(result.reward, dtype=torch.float32, device=self.device)
+        if self.reward_learners:
+            fitness = torch.as_tensor(result.fitness, dtype=torch.float32, device=self.device)
+            done = torch.full((1,), result.episode_done, dtype=torch.bool, device=self.device)
+            stored_reward = torch.empty_like(true_reward)
+            for i, learner in enumerate(self.reward_learners):
+                row = slice(i, i + 1)
+                learner.record(rm_input[row], true_reward[row], fitness[row], done)
+                stored_reward[row] = learner.reward(rm_input[row])
+        else:
+            stored_reward = true_reward
+        self.replay.add(obs, action, stored_reward, next_obs, torch.ones_like(true_reward))
+        self._episode.true_return += result.reward
+        self._episode.fitness_sum += result.fitness
+        self._episode.success |= result.success
+        self._obs = result.obs
+        self.step += 1
+        if result.episode_done:
+            self._needs_reset = True
+
+    def _update(self, step: int) -> None:
+        """The update of this step, before the environment step (B-Pref's order)."""
+        start = self.reward_learning_start
+        if self.cfg.unsupervised_steps > 0:
+            if step == start:
+                self._learn_reward(step)
+                self.agent.reset_critic()
+                self._last_metrics = self.agent.update_after_reset(self.replay, self.cfg.reset_critic_updates)
+            elif step > start:
+                self._learn_reward(step)
+                self._last_metrics = self.agent.update(self.replay, step)
+            elif step > self.cfg.seed_steps:
+                self._last_metrics = self.agent.update_state_entropy(self.replay, step, self.cfg.entropy_k)
+        elif step >= start:
+            self._learn_reward(step)
+            self._last_metrics = self.agent.update(self.replay, step)
+
+    def _learn_reward(self, step: int) -> None:
+        """Give each seed's reward learner its turn; relabel that seed's replay when its model changed."""
+        for i, learner in enumerate(self.reward_learners):
+            if learner.maybe_update(step - self.reward_learning_start):
+                self.replay.relabel(i, learner.reward)
+                self._reward_updates += 1
+
+    def _end_episode(self) -> None:
+        self.episodes += 1
+        steps = self.env.episode_steps
+        sac_metrics = {f"sac_{k}": float(v.mean()) for k, v in self._last_metrics.items()}
+        for i, seed in enumerate(self.seeds):
+            values: dict[str, Any] = {
+                "episode": self.episodes,
+                "true_return": float(self._episode.true_return[i]),
+                "success": float(self._episode.success[i]),
+                "fitness": float(self._episode.fitness_sum[i] / steps),
+                **sac_metrics,
+            }
+            if self.reward_learners:
+                values.update(self.reward_learners[i].metrics())
+            self.logger.log(seed, self.step, "train", values)
+        if self.step % self.cfg.eval_every == 0:
+            self.evaluate()
+
+    # --- evaluation ---------------------------------------------------------------------------
+    @torch.no_grad()
+    def evaluate(self) -> list[dict[str, float]]:
+        """`eval_episodes` deterministic episodes per seed, run side by side; logs and returns per-seed
+        success rate (%), fitness F (mean over steps, averaged over episodes) and true return."""
+        episodes = self.cfg.eval_episodes
+        obs = self.eval_env.reset()
+        true_return = np.zeros(self.eval_env.num_envs)
+        fitness_sum = np.zeros(self.eval_env.num_envs)
+        success = np.zeros(self.eval_env.num_envs, dtype=bool)
+        for _ in range(self.eval_env.episode_steps):
+            obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(self.num_seeds, episodes, -1)
+            action = self.agent.act(obs_t, sample=False).reshape(self.eval_env.num_envs, -1)
+            result = self.eval_env.step(action.cpu().numpy())
+            true_return += result.reward
+            fitness_sum += result.fitness
+            success |= result.success
+            obs = result.obs
+        steps = self.eval_env.episode_steps
+        self.last_eval = []
+        for i, seed in enumerate(self.seeds):
+            rows = slice(i * episodes, (i + 1) * episodes)
+            values = {
+                "success_rate": 100.0 * float(success[rows].mean()),
+                "fitness": float((fitness_sum[rows] / steps).mean()),
+                "true_return": float(true_return[rows].mean()),
+            }
+            if self.reward_learners:
+                values["feedback_used"] = float(self.reward_learners[i].feedback_used)
+            self.last_eval.append(values)
+            self.logger.log(seed, self.step, "eval", values)
+        return self.last_eval
+
+    # --- checkpoints --------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        if not self._needs_reset:
+            raise RuntimeError("checkpoints are taken between episodes only")
+        return {
+            "format": 1,
+            "config": self.cfg.to_dict(),
+            "seeds": list(self.seeds),
+            "step": self.step,
+            "episodes": self.episodes,
+            "reward_updates": self._reward_updates,
+            "agent": self.agent.state_dict(),
+            "replay": self.replay.state_dict(),
+            "reward_learners": [learner.state_dict() for learner in self.reward_learners],
+            "env_rng": self.env.rng_states(),
+            "eval_env_rng": self.eval_env.rng_states(),
+            "generator": self.generator.get_state(),
+            "torch_rng": torch.get_rng_state(),
+            "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
+            "numpy_rng": np.random.get_state(),
+            "python_rng": random.getstate(),
+            "git_commit": git_commit(),
+        }
+
+    def save(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.state_dict(), tmp)
+        os.replace(tmp, path)
+
+    def load(self, path: Path) -> None:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        if state["seeds"] != list(self.seeds):
+            raise ValueError(f"checkpoint {path} is for seeds {state['seeds']}, not {list(self.seeds)}")
+        if state["config"] != self.cfg.to_dict():
+            raise ValueError(f"checkpoint {path} was made with a different configuration; see its config.json")
+        self.step = int(state["step"])
+        self.episodes = int(state["episodes"])
+        self._reward_updates = int(state["reward_updates"])
+        self.agent.load_state_dict(state["agent"])
+        self.replay.load_state_dict(state["replay"])
+        for learner, learner_state in zip(self.reward_learners, state["reward_learners"]):
+            learner.load_state_dict(learner_state)
+        self.env.set_rng_states(state["env_rng"])
+        self.eval_env.set_rng_states(state["eval_env_rng"])
+        self.generator.set_state(state["generator"])
+        torch.set_rng_state(state["torch_rng"])
+        if state["cuda_rng"] is not None and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(state["cuda_rng"])
+        np.random.set_state(state["numpy_rng"])
+        random.setstate(state["python_rng"])
+        self._needs_reset = True
+
+    def close(self) -> None:
+        self.logger.close()
