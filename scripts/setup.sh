@@ -12,4 +12,6 @@ python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q "torch==2.13.0"
 .venv/bin/python -m pip install -q -e ".${extras}"
+# stl_bench: Meta-world pins mujoco==3.3.0; it runs on mujoco 4.0.1 through a shim (docs/stl_bench.md).
+if [[ -n "${extras}" ]]; then .venv/bin/python -m pip install -q --no-deps "metaworld==3.1.1"; fi
 echo "go1-stl installed in $(pwd)/.venv"

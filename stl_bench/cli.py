@@ -1,0 +1,219 @@
+"""`stl-bench`: run a benchmark (`run`), list tasks and methods (`list`), summarise runs (`report`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+DEFAULT_OUT = Path("logs") / "stl_bench"
+
+
+class UserError(Exception):
+    """A mistake in the user's input; printed as one line, without a traceback."""
+
+
+def _parse_seeds(text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(s) for s in text.split(",") if s.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds must be comma-separated integers (e.g. 0,1,2), got {text!r}")
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"--seeds must list distinct integers, got {text!r}")
+    return seeds
+
+
+def _parse_steps(text: str) -> int:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--steps must be a number of steps (e.g. 1e6), got {text!r}")
+    if value <= 0 or value != int(value):
+        raise argparse.ArgumentTypeError(f"--steps must be a positive whole number, got {text!r}")
+    return int(value)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from stl_bench.algorithms import ALGORITHMS
+    from stl_bench.tasks import SUITES
+
+    parser = argparse.ArgumentParser(prog="stl-bench", description=__doc__)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    run = sub.add_parser("run", help="train one method on one task for one or more seeds")
+    run.add_argument("--suite", required=True, choices=SUITES)
+    run.add_argument("--task", required=True, help="task name (see `stl-bench list`)")
+    run.add_argument("--algo", required=True, choices=sorted(ALGORITHMS))
+    run.add_argument("--feedback", type=int, default=-1, help="teacher label budget (default: the task's)")
+    run.add_argument("--seeds", type=_parse_seeds, default=(0,), help="comma-separated seeds (default 0)")
+    run.add_argument("--steps", type=_parse_steps, default=1_000_000, help="environment steps per seed (default 1e6)")
+    run.add_argument("--mistake", type=float, default=0.0, help="teacher label-flip probability (default 0)")
+    run.add_argument("--eval-every", type=int, default=10_000, help="steps between evaluations (default 10000)")
+    run.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation (default 10)")
+    run.add_argument("--checkpoint-every", type=int, default=10_000, help="steps between checkpoints (default 10000)")
+    run.add_argument("--seed-mode", choices=("batched", "sequential"), default="batched",
+                     help="batched: all seeds in one process as stacked networks; sequential: one after another")
+    run.add_argument("--device", default="auto", help="torch device: auto (CUDA when present), cpu, cuda:0 …")
+    run.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"root of run directories (default {DEFAULT_OUT})")
+    run.add_argument("--run-dir", type=Path, default=None, help="exact run directory (default: derived from the options)")
+    run.add_argument("--resume", action="store_true", help="continue from the run directory's checkpoints")
+    run.add_argument("--time-budget-min", type=float, default=None,
+                     help="stop (with a checkpoint) at the first episode end after this many minutes")
+    run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a config field, e.g. --set sac.batch_size=256 --set reward_learning.segment_steps=25")
+    run.add_argument("--no-tensorboard", action="store_true", help="write JSONL logs only")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    sub.add_parser("list", help="list suites, tasks (with their fitness functions) and methods")
+
+    report = sub.add_parser("report", help="tables, curves and Welch's t-test from run directories")
+    report.add_argument("runs", nargs="+", type=Path, help="run directories (those holding config.json)")
+    report.add_argument("--out", type=Path, default=Path("report"), help="output directory (default ./report)")
+    report.add_argument("--metric", default="auto", help="auto | success_rate | fitness | true_return")
+    report.add_argument("--welch", nargs=2, metavar=("METHOD_A", "METHOD_B"), default=None,
+                        help="Welch's t-test of the final values of two methods on every task")
+    return parser
+
+
+def _resolve_run_config(args: argparse.Namespace):
+    from stl_bench.config import RunConfig, apply_overrides
+
+    try:
+        cfg = RunConfig(
+            suite=args.suite,
+            task=args.task,
+            algo=args.algo,
+            total_steps=args.steps,
+            feedback=args.feedback,
+            mistake=args.mistake,
+            eval_every=args.eval_every,
+            eval_episodes=args.eval_episodes,
+            checkpoint_every=args.checkpoint_every,
+        ).resolved()
+        return apply_overrides(cfg, args.overrides)
+    except ValueError as err:
+        raise UserError(str(err)) from err
+
+
+def default_run_dir(out: Path, cfg) -> Path:
+    name = cfg.algo if cfg.algo == "sac" else f"{cfg.algo}-fb{cfg.feedback}-eps{cfg.mistake:g}"
+    return out / f"{cfg.suite}-{cfg.task}" / name
+
+
+def _prepare_run_dir(run_dir: Path, cfg, seeds: tuple[int, ...], resume: bool) -> None:
+    from stl_bench.trainer import git_commit
+
+    config_file = run_dir / "config.json"
+    if config_file.exists():
+        saved = json.loads(config_file.read_text())
+        if not resume:
+            raise UserError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out/--run-dir")
+        differing = sorted(k for k, v in cfg.to_dict().items() if saved["config"].get(k) != v)
+        if differing or saved["seeds"] != list(seeds):
+            what = differing + (["seeds"] if saved["seeds"] != list(seeds) else [])
+            raise UserError(f"--resume: options differ from the run in {run_dir} in {what}; use the same options")
+        return
+    run_dir.mkdir(parents=True, exist_ok=True)
+    meta = {"config": cfg.to_dict(), "seeds": list(seeds), "git_commit": git_commit(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    config_file.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
+
+
+def _run(args: argparse.Namespace) -> int:
+    from stl_bench.envs.metaworld_compat import MetaworldUnavailable
+    from stl_bench.trainer import Trainer
+
+    cfg = _resolve_run_config(args)
+    run_dir = args.run_dir or default_run_dir(args.out, cfg)
+    _prepare_run_dir(run_dir, cfg, args.seeds, args.resume)
+    groups = [args.seeds] if args.seed_mode == "batched" else [(s,) for s in args.seeds]
+    budget_s = None if args.time_budget_min is None else 60.0 * args.time_budget_min
+    started = time.monotonic()
+    for seeds in groups:
+        left_s = None if budget_s is None else budget_s - (time.monotonic() - started)
+        try:
+            trainer = Trainer(cfg, seeds, run_dir, device=args.device, tensorboard=not args.no_tensorboard, resume=args.resume)
+        except MetaworldUnavailable as err:
+            raise UserError(str(err)) from err
+        except ValueError as err:
+            raise UserError(str(err)) from err
+        if trainer.step >= cfg.total_steps:
+            print(f"seeds {list(seeds)}: already at {trainer.step} steps")
+            trainer.close()
+            continue
+        finished = _train_with_progress(trainer, left_s, show=not args.no_progress)
+        trainer.close()
+        summary = ", ".join(f"seed {s}: {e}" for s, e in zip(seeds, trainer.last_eval)) or "no evaluation yet"
+        print(f"seeds {list(seeds)}: step {trainer.step}; last evaluation: {summary}")
+        if not finished:
+            print(f"time budget reached: checkpoint saved in {run_dir}; continue with the same command and --resume")
+            return 0
+    print(f"run directory: {run_dir}")
+    return 0
+
+
+def _train_with_progress(trainer, wall_budget_s: float | None, show: bool) -> bool:
+    if not show:
+        return trainer.train(wall_budget_s=wall_budget_s)
+    from tqdm import tqdm
+
+    desc = f"{trainer.cfg.algo} {trainer.cfg.task} seeds {','.join(map(str, trainer.seeds))}"
+    with tqdm(total=trainer.cfg.total_steps, initial=trainer.step, desc=desc, unit="step", mininterval=2.0, smoothing=0.05) as bar:
+        last_eval = None
+
+        def progress(step: int) -> None:
+            nonlocal last_eval
+            bar.update(step - bar.n)
+            if trainer.last_eval and trainer.last_eval is not last_eval:
+                last_eval = trainer.last_eval
+                key = "success_rate" if trainer.cfg.suite == "metaworld" else "fitness"
+                bar.set_postfix({key: "/".join(f"{e[key]:.2f}" for e in last_eval)}, refresh=False)
+
+        return trainer.train(wall_budget_s=wall_budget_s, progress=progress)
+
+
+def _list() -> int:
+    from stl_bench.algorithms import ALGORITHMS
+    from stl_bench.tasks import TASKS
+
+    print("tasks (suite task: description | fitness f(s, a) | default feedback)")
+    for (suite, name), spec in TASKS.items():
+        print(f"  {suite:9s} {name:14s} {spec.description} | f = {spec.fitness} | {spec.default_feedback}")
+    print("methods")
+    for name, algo in ALGORITHMS.items():
+        print(f"  {name:11s} {algo.description}")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from stl_bench.report import ReportError, build_report
+
+    try:
+        markdown = build_report(args.runs, args.out, args.metric, tuple(args.welch) if args.welch else None)
+    except ReportError as err:
+        raise UserError(str(err)) from err
+    print(markdown)
+    print(f"\nwritten to {args.out}/report.md")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+        if args.command == "list":
+            return _list()
+        return _report(args)
+    except UserError as err:
+        print(f"stl-bench {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"stl-bench {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""`stl-bench report`: tables (mean ± std over seeds, as the paper's Tables II–IV), learning curves
+(mean line, std shading, as Figures 2–3) and Welch's t-test between two methods (section 4.3.5).
+
+A run directory holds `config.json` and `seed<N>/metrics.jsonl`; the value of a seed is its last
+evaluation. Meta-world is scored by success rate (%), DMControl by fitness (the paper's "episode
+target value"), unless `metric` says otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from stl_bench.runlog import read_records
+
+METRICS = ("auto", "success_rate", "fitness", "true_return")
+_SUITE_METRIC = {"metaworld": "success_rate", "dmc": "fitness"}
+_METRIC_LABEL = {"success_rate": "success rate (%)", "fitness": "fitness F", "true_return": "true return"}
+
+
+class ReportError(ValueError):
+    """A run directory that cannot be reported, or a bad report option."""
+
+
+@dataclass(frozen=True)
+class RunCurves:
+    """The evaluations of one run (one method on one task), all seeds."""
+
+    suite: str
+    task: str
+    algo: str
+    feedback: int
+    mistake: float
+    steps: np.ndarray  # (T,) evaluation steps present for every seed
+    values: dict[str, np.ndarray]  # metric -> (seeds, T)
+    seeds: tuple[int, ...]
+
+    def label(self, distinguish_feedback: bool, distinguish_mistake: bool) -> str:
+        label = self.algo
+        if distinguish_feedback:
+            label += f" fb{self.feedback}"
+        if distinguish_mistake:
+            label += f" eps{self.mistake:g}"
+        return label
+
+
+def load_run(run_dir: Path) -> RunCurves:
+    config_file = run_dir / "config.json"
+    if not config_file.exists():
+        raise ReportError(f"{run_dir} is not a run directory (no config.json)")
+    meta = json.loads(config_file.read_text())
+    cfg, seeds = meta["config"], tuple(meta["seeds"])
+    per_seed = {seed: {r["step"]: r for r in read_records(run_dir, seed, "eval")} for seed in seeds}
+    seeds = tuple(seed for seed in seeds if per_seed[seed])
+    if not seeds:
+        raise ReportError(f"{run_dir} has no evaluation yet")
+    common = sorted(set.intersection(*(set(per_seed[s]) for s in seeds)))
+    values = {
+        metric: np.array([[per_seed[s][step][metric] for step in common] for s in seeds])
+        for metric in ("success_rate", "fitness", "true_return")
+    }
+    return RunCurves(cfg["suite"], cfg["task"], cfg["algo"], cfg["feedback"], cfg["mistake"], np.array(common), values, seeds)
+
+
+def welch_t_test(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+    """Welch's two-sample t statistic and two-sided p-value of mean(a) − mean(b)."""
+    from scipy import stats
+
+    if len(a) < 2 or len(b) < 2:
+        raise ReportError(f"Welch's t-test needs >= 2 seeds per method, got {len(a)} and {len(b)}")
+    result = stats.ttest_ind(np.asarray(a, float), np.asarray(b, float), equal_var=False)
+    return float(result.statistic), float(result.pvalue)
+
+
+def _metric_for(suite: str, metric: str) -> str:
+    return _SUITE_METRIC[suite] if metric == "auto" else metric
+
+
+def _mean_std(x: np.ndarray) -> str:
+    std = float(x.std(ddof=1)) if x.size > 1 else 0.0
+    return f"{float(x.mean()):.2f} ± {std:.2f}"
+
+
+def build_report(
+    run_dirs: Sequence[Path],
+    out_dir: Path,
+    metric: str = "auto",
+    welch: tuple[str, str] | None = None,
+) -> str:
+    """Write `report.md` and one `curves-<suite>-<task>.png` per task into `out_dir`; return the Markdown."""
+    if metric not in METRICS:
+        raise ReportError(f"metric must be one of {list(METRICS)}, got {metric!r}")
+    runs = [load_run(Path(d)) for d in run_dirs]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tasks = sorted({(r.suite, r.task) for r in runs})
+    lines = ["# stl-bench report", ""]
+    for suite in ("metaworld", "dmc"):
+        suite_tasks = [t for s, t in tasks if s == suite]
+        if not suite_tasks:
+            continue
+        suite_runs = [r for r in runs if r.suite == suite]
+        key = _metric_for(suite, metric)
+        multi_fb = len({r.feedback for r in suite_runs if r.algo != "sac"}) > 1
+        multi_eps = len({r.mistake for r in suite_runs if r.algo != "sac"}) > 1
+        labels = sorted({r.label(multi_fb, multi_eps) for r in suite_runs})
+        title = "Meta-world" if suite == "metaworld" else "DMControl"
+        lines += [f"## {title}: {_METRIC_LABEL[key]} at the last evaluation (mean ± std over seeds)", ""]
+        lines += ["| task | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+        for task in suite_tasks:
+            cells = []
+            for label in labels:
+                match = [r for r in suite_runs if r.task == task and r.label(multi_fb, multi_eps) == label]
+                if not match:
+                    cells.append("—")
+                    continue
+                run = match[0]
+                final = run.values[key][:, -1]
+                cells.append(f"{_mean_std(final)} (n={len(run.seeds)}, {int(run.steps[-1])} steps)")
+            lines.append(f"| {task} | " + " | ".join(cells) + " |")
+        lines.append("")
+        for task in suite_tasks:
+            task_runs = {r.label(multi_fb, multi_eps): r for r in suite_runs if r.task == task}
+            png = out_dir / f"curves-{suite}-{task}.png"
+            _plot_curves(task_runs, key, f"{title} {task}", png)
+            lines += [f"![{task}]({png.name})", ""]
+            if welch is not None:
+                lines += _welch_lines(task, task_runs, key, welch)
+    markdown = "\n".join(lines)
+    (out_dir / "report.md").write_text(markdown + "\n")
+    return markdown
+
+
+def _welch_lines(task: str, task_runs: dict[str, RunCurves], key: str, welch: tuple[str, str]) -> list[str]:
+    a_label, b_label = welch
+    missing = [label for label in welch if label not in task_runs]
+    if missing:
+        raise ReportError(f"--welch: {task} has no run labelled {missing}; labels are {sorted(task_runs)}")
+    a, b = task_runs[a_label].values[key][:, -1], task_runs[b_label].values[key][:, -1]
+    t, p = welch_t_test(a, b)
+    verdict = "significant" if p < 0.05 else "not significant"
+    p_text = f"{p:.3g}" if math.isfinite(p) else "n/a (no variance)"
+    return [f"Welch's t-test on {task}, {a_label} vs {b_label}: t = {t:.2f}, p = {p_text} ({verdict} at 0.05)", ""]
+
+
+def _plot_curves(task_runs: dict[str, RunCurves], key: str, title: str, png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, run in sorted(task_runs.items()):
+        values = run.values[key]
+        mean = values.mean(axis=0)
+        std = values.std(axis=0, ddof=1) if values.shape[0] > 1 else np.zeros_like(mean)
+        ax.plot(run.steps, mean, label=f"{label} (n={values.shape[0]})")
+        ax.fill_between(run.steps, mean - std, mean + std, alpha=0.2)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(_METRIC_LABEL[key])
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)
