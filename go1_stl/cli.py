@@ -10,6 +10,9 @@ from typing import Sequence
 # name -> module implementing `HELP`, `add_arguments(parser)` and `run(args) -> int`.
 SUBCOMMANDS: dict[str, str] = {
     "robot": "go1_stl.commands.robot",
+    "bridge": "go1_stl.commands.bridge",
+    "deploy": "go1_stl.commands.deploy",
+    "replay": "go1_stl.commands.replay",
 }
 
 

@@ -1,0 +1,274 @@
+"""MCAP log of a deploy run: every message the node sees or sends, raw and viewer-decodable.
+
+Channels (log time = when the node received or sent it, publish time = the sender's header stamp;
+both CLOCK_MONOTONIC ns, the metadata record `clock` gives the offset to Unix time):
+
+| topic | encoding / schema | content |
+| --- | --- | --- |
+| `go1/<id>/state`, `…/cmd`, `…/highcmd`, `…/telemetry`, `…/truth` | `go1-stl-binary` / `go1_stl.<Message>` | the raw payloads, exactly as on Zenoh (schema = byte layout JSON) |
+| `/joint_states` | json / `foxglove.JointStates` | measured q, dq, estimated torque (every RobotState) |
+| `/joint_targets` | json / `foxglove.JointStates` | commanded q_des, dq_des, tau_ff (every JointCommand) |
+| `/tf` | json / `foxglove.FrameTransforms` | world -> trunk (ground truth) and ground -> trunk_estimate, per tick |
+| `/posture` | json / jsonschema | per tick: mode, timing, estimator and truth posture |
+| `/events` | json / `foxglove.Log` | mode changes and safety trips |
+| `/rejected` | json / jsonschema | payloads the node's receivers rejected, with the reason |
+
+Chunks are zstd-compressed and small, and the writer flushes a chunk every `flush_interval_s`, so
+a killed process leaves a file readable up to its last chunk. The policy sidecar is an attachment.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from mcap.writer import CompressionType, Writer
+
+from deploy.messages import (
+    HighLevelCommand,
+    JointCommand,
+    Message,
+    NodeMode,
+    RobotState,
+    SimTruth,
+    Telemetry,
+    describe_layout,
+)
+from deploy.transport import Keys, Received, Rejected
+from robots.go1 import constants as robot
+
+RAW_ENCODING = "go1-stl-binary"
+CHUNK_SIZE_BYTES = 64 * 1024
+SIDECAR_ATTACHMENT = "policy.json"
+EVENTS_TOPIC = "/events"
+POSTURE_TOPIC = "/posture"
+REJECTED_TOPIC = "/rejected"
+JOINT_STATES_TOPIC = "/joint_states"
+JOINT_TARGETS_TOPIC = "/joint_targets"
+TF_TOPIC = "/tf"
+
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
+JOINT_STATES_SCHEMA = {
+    "title": "foxglove.JointStates",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "joints": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {
+                    "name": {"type": "string"},
+                    "position": {"type": "number"},
+                    "velocity": {"type": "number"},
+                    "effort": {"type": "number"},
+                },
+            },
+        },
+    },
+}
+FRAME_TRANSFORMS_SCHEMA = {
+    "title": "foxglove.FrameTransforms",
+    "type": "object",
+    "properties": {
+        "transforms": {
+            "type": "array",
+            "items": {
+                "type": "object",
+                "properties": {
+                    "timestamp": _TIME,
+                    "parent_frame_id": {"type": "string"},
+                    "child_frame_id": {"type": "string"},
+                    "translation": _VEC3,
+                    "rotation": _QUAT,
+                },
+            },
+        }
+    },
+}
+LOG_SCHEMA = {
+    "title": "foxglove.Log",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "level": {"type": "integer", "description": "1 debug, 2 info, 3 warning, 4 error, 5 fatal"},
+        "message": {"type": "string"},
+        "name": {"type": "string"},
+        "file": {"type": "string"},
+        "line": {"type": "integer"},
+    },
+}
+_NUM = {"type": "number"}
+POSTURE_SCHEMA = {
+    "title": "go1_stl.Posture",
+    "type": "object",
+    "properties": {
+        "tick": {"type": "integer"},
+        "mode": {"type": "string"},
+        "jitter_ms": _NUM,
+        "latency_ms": _NUM,
+        "inference_ms": _NUM,
+        "estimate": {"type": "object"},
+        "truth": {"type": "object"},
+    },
+}
+REJECTED_SCHEMA = {
+    "title": "go1_stl.Rejected",
+    "type": "object",
+    "properties": {"key": {"type": "string"}, "reason": {"type": "string"}, "payload_hex": {"type": "string"}},
+}
+LOG_INFO, LOG_WARNING, LOG_ERROR = 2, 3, 4
+
+
+def _stamp(ns: int) -> dict[str, int]:
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _json(payload: dict[str, Any]) -> bytes:
+    return json.dumps(payload, separators=(",", ":")).encode()
+
+
+def _posture_json(height_m: float, corners_m, pitch_rad: float, roll_rad: float) -> dict[str, Any]:
+    return {
+        "base_height_m": float(height_m),
+        "corner_heights_m": dict(zip(robot.CORNER_NAMES, (float(h) for h in corners_m))),
+        "pitch_deg": math.degrees(pitch_rad),
+        "roll_deg": math.degrees(roll_rad),
+    }
+
+
+class McapLogger:
+    def __init__(self, path: Path | str, keys: Keys, sidecar_bytes: bytes | None = None, flush_interval_s: float = 0.5) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="go1-stl deploy")
+        self._flush_interval_ns = int(flush_interval_s * 1e9)
+        self._last_flush_ns = time.monotonic_ns()
+        self.counts: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._raw_topics = {
+            RobotState: keys.state,
+            JointCommand: keys.cmd,
+            HighLevelCommand: keys.highcmd,
+            Telemetry: keys.telemetry,
+            SimTruth: keys.truth,
+        }
+        for cls, topic in self._raw_topics.items():
+            schema = self._writer.register_schema(f"go1_stl.{cls.__name__}", "go1-stl-layout", _json(describe_layout(cls)))
+            self._channels[topic] = self._writer.register_channel(topic, RAW_ENCODING, schema)
+        for topic, schema_def in (
+            (JOINT_STATES_TOPIC, JOINT_STATES_SCHEMA),
+            (JOINT_TARGETS_TOPIC, JOINT_STATES_SCHEMA),
+            (TF_TOPIC, FRAME_TRANSFORMS_SCHEMA),
+            (POSTURE_TOPIC, POSTURE_SCHEMA),
+            (EVENTS_TOPIC, LOG_SCHEMA),
+            (REJECTED_TOPIC, REJECTED_SCHEMA),
+        ):
+            schema = self._writer.register_schema(schema_def["title"], "jsonschema", _json(schema_def))
+            self._channels[topic] = self._writer.register_channel(topic, "json", schema)
+        self.counts = {topic: 0 for topic in self._channels}
+        self._writer.add_metadata(
+            "clock",
+            {
+                "timebase": "CLOCK_MONOTONIC",
+                "monotonic_to_unix_offset_ns": str(time.time_ns() - time.monotonic_ns()),
+            },
+        )
+        if sidecar_bytes is not None:
+            now = time.monotonic_ns()
+            self._writer.add_attachment(now, now, SIDECAR_ATTACHMENT, "application/json", sidecar_bytes)
+        self._writer.flush()
+
+    def _add(self, topic: str, log_ns: int, publish_ns: int, data: bytes) -> None:
+        self._writer.add_message(self._channels[topic], log_time=log_ns, data=data, publish_time=publish_ns)
+        self.counts[topic] += 1
+
+    def raw(self, msg: Message, payload: bytes, log_ns: int) -> None:
+        self._add(self._raw_topics[type(msg)], log_ns, msg.stamp_ns, payload)
+
+    def state(self, received: Received[RobotState]) -> None:
+        s = received.msg
+        self.raw(s, received.payload, received.recv_ns)
+        joints = [
+            {"name": n, "position": float(q), "velocity": float(dq), "effort": float(tau)}
+            for n, q, dq, tau in zip(robot.JOINT_NAMES, s.q_rad, s.dq_rad_s, s.tau_est_nm)
+        ]
+        self._add(JOINT_STATES_TOPIC, received.recv_ns, s.stamp_ns, _json({"timestamp": _stamp(s.stamp_ns), "joints": joints}))
+
+    def command(self, cmd: JointCommand, payload: bytes) -> None:
+        self.raw(cmd, payload, cmd.stamp_ns)
+        joints = [
+            {"name": n, "position": float(q), "velocity": float(dq), "effort": float(tau)}
+            for n, q, dq, tau in zip(robot.JOINT_NAMES, cmd.q_des_rad, cmd.dq_des_rad_s, cmd.tau_ff_nm)
+        ]
+        self._add(JOINT_TARGETS_TOPIC, cmd.stamp_ns, cmd.stamp_ns, _json({"timestamp": _stamp(cmd.stamp_ns), "joints": joints}))
+
+    def tick(self, tel: Telemetry, payload: bytes, truth: SimTruth | None) -> None:
+        """The tick's telemetry, its posture JSON and its transforms."""
+        self.raw(tel, payload, tel.stamp_ns)
+        posture = {
+            "tick": tel.tick,
+            "mode": NodeMode(tel.mode).name.lower(),
+            "jitter_ms": (tel.wake_ns - tel.deadline_ns) * 1e-6,
+            "latency_ms": (tel.publish_ns - tel.state_stamp_ns) * 1e-6,
+            "inference_ms": tel.inference_ns * 1e-6,
+            "contact_count": tel.contact_count,
+            "estimate": _posture_json(tel.est_base_height_m, tel.est_corner_heights_m, tel.est_pitch_rad, tel.est_roll_rad),
+        }
+        transforms = [
+            {
+                "timestamp": _stamp(tel.stamp_ns),
+                "parent_frame_id": "ground",
+                "child_frame_id": "trunk_estimate",
+                "translation": {"x": 0.0, "y": 0.0, "z": float(tel.est_base_height_m)},
+                "rotation": _pitch_roll_quat(tel.est_pitch_rad, tel.est_roll_rad),
+            }
+        ]
+        if truth is not None:
+            posture["truth"] = _posture_json(truth.base_height_m, truth.corner_heights_m, truth.pitch_rad, truth.roll_rad)
+            w, x, y, z = (float(v) for v in truth.base_quat_wxyz)
+            px, py, pz = (float(v) for v in truth.base_pos_m)
+            transforms.append(
+                {
+                    "timestamp": _stamp(truth.stamp_ns),
+                    "parent_frame_id": "world",
+                    "child_frame_id": "trunk",
+                    "translation": {"x": px, "y": py, "z": pz},
+                    "rotation": {"x": x, "y": y, "z": z, "w": w},
+                }
+            )
+        self._add(POSTURE_TOPIC, tel.stamp_ns, tel.stamp_ns, _json(posture))
+        self._add(TF_TOPIC, tel.stamp_ns, tel.stamp_ns, _json({"transforms": transforms}))
+
+    def rejected(self, rejected: Rejected) -> None:
+        record = {"key": rejected.key, "reason": rejected.reason, "payload_hex": rejected.payload[:1024].hex()}
+        self._add(REJECTED_TOPIC, rejected.recv_ns, rejected.recv_ns, _json(record))
+
+    def event(self, log_ns: int, message: str, level: int = LOG_INFO) -> None:
+        record = {"timestamp": _stamp(log_ns), "level": level, "message": message, "name": "go1-stl deploy", "file": "", "line": 0}
+        self._add(EVENTS_TOPIC, log_ns, log_ns, _json(record))
+
+    def maybe_flush(self, now_ns: int) -> None:
+        """Close the current chunk if `flush_interval_s` has passed (bounds what a kill loses)."""
+        if now_ns - self._last_flush_ns >= self._flush_interval_ns:
+            self._writer.flush()
+            self._last_flush_ns = now_ns
+
+    def close(self) -> None:
+        self._writer.finish()
+        self._file.close()
+
+
+def _pitch_roll_quat(pitch_rad: float, roll_rad: float) -> dict[str, float]:
+    """Trunk orientation in the ground frame for posture.py's pitch (nose up) and roll (left side
+    up): q = q_y(-pitch) * q_x(roll)."""
+    wy, y = math.cos(pitch_rad / 2), -math.sin(pitch_rad / 2)
+    wx, x = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
+    return {"w": wy * wx, "x": wy * x, "y": y * wx, "z": -y * x}

@@ -1,0 +1,392 @@
+"""Versioned, fixed-layout binary messages exchanged over Zenoh and written to MCAP.
+
+Every message is a little-endian packed record: a 16-byte header followed by the message's fields.
+
+    header: version u16 | msg_type u16 | seq u32 | stamp_ns u64 (CLOCK_MONOTONIC of the sender)
+
+`decode` validates the size, the version, the type, the enum fields and that every float is
+finite, and raises `MessageError` (one line) otherwise. Layouts are numpy structured dtypes, so
+a message is one `np.frombuffer` away from its fields; `describe_layout` documents them for the
+MCAP schema records.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+from dataclasses import dataclass, field
+from enum import IntEnum, IntFlag
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+
+from robots.go1 import constants as robot
+
+PROTOCOL_VERSION = 1
+NJ = robot.NUM_JOINTS
+_OBS_DIM = 45
+"""go1_stl.observation.POLICY_OBS_DIM; checked by the tests (deploy does not import the trainer)."""
+
+HEADER_DTYPE = np.dtype([("version", "<u2"), ("msg_type", "<u2"), ("seq", "<u4"), ("stamp_ns", "<u8")])
+_HEADER = struct.Struct("<HHIQ")
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of the expected type; one line."""
+
+
+class MessageType(IntEnum):
+    ROBOT_STATE = 1
+    JOINT_COMMAND = 2
+    HIGH_LEVEL_COMMAND = 3
+    SIM_TRUTH = 4
+    TELEMETRY = 5
+
+
+class CommandMode(IntEnum):
+    """How the motor side runs the joints."""
+
+    DAMPING = 0
+    """tau = -kd (dq) only: q_des and kp are ignored."""
+    PD = 1
+    """tau = kp (q_des - q) + kd (dq_des - dq) + tau_ff, clamped to the torque limit."""
+
+
+class CommandFlag(IntFlag):
+    RELEASE_STAND = 1
+    """Sim bridge only: take the robot off its stand (the real robot ignores it)."""
+
+
+class StateFlag(IntFlag):
+    ON_STAND = 1
+    """Sim bridge only: the trunk is held by the stand."""
+    COMMAND_STALE = 2
+    """The motor side had no fresh command and damps."""
+
+
+class HighLevelFlag(IntFlag):
+    E_STOP = 1
+    HAS_TARGET = 2
+    """target_height_m / target_pitch_deg are set (else the policy's sidecar target is used)."""
+
+
+class NodeMode(IntEnum):
+    PASSIVE = 0
+    STAND_UP = 1
+    POLICY = 2
+    DAMPING = 3
+
+
+class NodeEvent(IntFlag):
+    """Why the node did what it did at a tick (telemetry `events`)."""
+
+    STALE_STATE = 1
+    NONFINITE = 2
+    E_STOP = 4
+    TARGET_CLAMPED = 8
+    TORQUE_CLAMPED = 16
+    INTERRUPTED = 32
+    DURATION_REACHED = 64
+    LATE = 128
+    """This tick published its command after deadline + the late threshold."""
+
+
+_VEC = ("<f8", (NJ,))
+_M = TypeVar("_M", bound="Message")
+
+
+def _zeros(n: int, dtype: str = "<f8") -> Any:
+    return field(default_factory=lambda: np.zeros(n, dtype=dtype))
+
+
+class Message:
+    """Base of every message: `seq`, `stamp_ns` and the fields of `FIELDS` (same names as the
+    dataclass fields). Subclasses are dataclasses."""
+
+    TYPE: ClassVar[MessageType]
+    FIELDS: ClassVar[list[tuple]]
+    ENUMS: ClassVar[dict[str, type]] = {}
+    dtype: ClassVar[np.dtype]
+    size: ClassVar[int]
+    _float_runs: ClassVar[list[tuple[int, int, str]]]
+    _array_fields: ClassVar[tuple[str, ...]]
+    _scalar_fields: ClassVar[tuple[str, ...]]
+
+    seq: int
+    stamp_ns: int
+
+    def __init_subclass__(cls) -> None:
+        super().__init_subclass__()
+        cls.dtype = np.dtype(HEADER_DTYPE.descr + list(cls.FIELDS))
+        cls.size = cls.dtype.itemsize
+        # Contiguous runs of same-typed float fields: one isfinite call per run when decoding.
+        runs: list[list] = []
+        for name in cls.dtype.names[len(HEADER_DTYPE.names) :]:
+            sub, offset = cls.dtype.fields[name][0], cls.dtype.fields[name][1]
+            if sub.base.kind != "f":
+                continue
+            count = int(np.prod(sub.shape)) if sub.shape else 1
+            if runs and runs[-1][2] == sub.base.str and runs[-1][0] + runs[-1][1] * sub.base.itemsize == offset:
+                runs[-1][1] += count
+            else:
+                runs.append([offset, count, sub.base.str])
+        cls._float_runs = [tuple(r) for r in runs]
+        cls._array_fields = tuple(spec[0] for spec in cls.FIELDS if len(spec) > 2)
+        cls._scalar_fields = tuple(spec[0] for spec in cls.FIELDS if len(spec) == 2)
+
+    def encode(self) -> bytes:
+        record = np.zeros((), dtype=self.dtype)
+        record["version"] = PROTOCOL_VERSION
+        record["msg_type"] = int(self.TYPE)
+        record["seq"] = self.seq
+        record["stamp_ns"] = self.stamp_ns
+        for spec in self.FIELDS:
+            record[spec[0]] = getattr(self, spec[0])
+        return record.tobytes()
+
+    @classmethod
+    def decode(cls: type[_M], payload: bytes | bytearray | memoryview) -> _M:
+        name = cls.__name__
+        if len(payload) != cls.size:
+            raise MessageError(f"{name}: payload is {len(payload)} bytes, expected {cls.size}")
+        version, msg_type, seq, stamp_ns = _HEADER.unpack_from(payload)
+        if version != PROTOCOL_VERSION:
+            raise MessageError(f"{name}: protocol version {version}, expected {PROTOCOL_VERSION}")
+        if msg_type != cls.TYPE:
+            raise MessageError(f"{name}: message type {msg_type}, expected {int(cls.TYPE)}")
+        for offset, count, fmt in cls._float_runs:
+            if not np.isfinite(np.frombuffer(payload, fmt, count, offset)).all():
+                raise MessageError(f"{name}: field '{cls._first_nonfinite(payload)}' is not finite")
+        record = np.frombuffer(payload, dtype=cls.dtype, count=1)[0]
+        values: dict[str, Any] = {"seq": seq, "stamp_ns": stamp_ns}
+        for key in cls._array_fields:
+            values[key] = record[key].copy()
+        for key in cls._scalar_fields:
+            values[key] = record[key].item()
+        for key, enum in cls.ENUMS.items():
+            if values[key] not in enum._value2member_map_:
+                raise MessageError(f"{name}: field '{key}' = {values[key]} is not a valid {enum.__name__}")
+        return cls(**values)
+
+    @classmethod
+    def _first_nonfinite(cls, payload: bytes | bytearray | memoryview) -> str:
+        record = np.frombuffer(payload, dtype=cls.dtype, count=1)[0]
+        return next(s[0] for s in cls.FIELDS if record[s[0]].dtype.kind == "f" and not np.isfinite(record[s[0]]).all())
+
+
+@dataclass
+class RobotState(Message):
+    """Motor side -> node: what the robot's low-level state reports (key `go1/<id>/state`)."""
+
+    TYPE: ClassVar[MessageType] = MessageType.ROBOT_STATE
+    FIELDS: ClassVar[list[tuple]] = [
+        ("q_rad", *_VEC),
+        ("dq_rad_s", *_VEC),
+        ("tau_est_nm", *_VEC),
+        ("imu_quat_wxyz", "<f8", (4,)),
+        ("gyro_rad_s", "<f8", (3,)),
+        ("accel_m_s2", "<f8", (3,)),
+        ("foot_force_n", "<f8", (4,)),
+        ("foot_contact", "u1", (4,)),
+        ("flags", "u1"),
+        ("motor_mode", "u1"),
+        ("applied_command_seq", "<u4"),
+    ]
+    ENUMS: ClassVar[dict[str, type]] = {"motor_mode": CommandMode}
+
+    seq: int = 0
+    stamp_ns: int = 0
+    q_rad: np.ndarray = _zeros(NJ)
+    dq_rad_s: np.ndarray = _zeros(NJ)
+    tau_est_nm: np.ndarray = _zeros(NJ)
+    imu_quat_wxyz: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    gyro_rad_s: np.ndarray = _zeros(3)
+    accel_m_s2: np.ndarray = _zeros(3)
+    foot_force_n: np.ndarray = _zeros(4)
+    foot_contact: np.ndarray = _zeros(4, "u1")
+    flags: int = 0
+    motor_mode: int = CommandMode.DAMPING
+    applied_command_seq: int = 0
+
+
+@dataclass
+class JointCommand(Message):
+    """Node -> motor side: per-joint PD targets (key `go1/<id>/cmd`)."""
+
+    TYPE: ClassVar[MessageType] = MessageType.JOINT_COMMAND
+    FIELDS: ClassVar[list[tuple]] = [
+        ("mode", "u1"),
+        ("flags", "u1"),
+        ("state_seq", "<u4"),
+        ("state_stamp_ns", "<u8"),
+        ("q_des_rad", *_VEC),
+        ("dq_des_rad_s", *_VEC),
+        ("kp_nm_rad", *_VEC),
+        ("kd_nms_rad", *_VEC),
+        ("tau_ff_nm", *_VEC),
+    ]
+    ENUMS: ClassVar[dict[str, type]] = {"mode": CommandMode}
+
+    seq: int = 0
+    stamp_ns: int = 0
+    mode: int = CommandMode.DAMPING
+    flags: int = 0
+    state_seq: int = 0
+    """seq of the RobotState this command was computed from."""
+    state_stamp_ns: int = 0
+    q_des_rad: np.ndarray = _zeros(NJ)
+    dq_des_rad_s: np.ndarray = _zeros(NJ)
+    kp_nm_rad: np.ndarray = _zeros(NJ)
+    kd_nms_rad: np.ndarray = _zeros(NJ)
+    tau_ff_nm: np.ndarray = _zeros(NJ)
+
+
+@dataclass
+class HighLevelCommand(Message):
+    """Operator -> node: velocity command, posture target, e-stop (key `go1/<id>/highcmd`)."""
+
+    TYPE: ClassVar[MessageType] = MessageType.HIGH_LEVEL_COMMAND
+    FIELDS: ClassVar[list[tuple]] = [
+        ("velocity_command", "<f8", (3,)),
+        ("target_height_m", "<f8"),
+        ("target_pitch_deg", "<f8"),
+        ("flags", "u1"),
+    ]
+
+    seq: int = 0
+    stamp_ns: int = 0
+    velocity_command: np.ndarray = _zeros(3)
+    """vx (m/s), vy (m/s), yaw rate (rad/s), body frame."""
+    target_height_m: float = 0.0
+    target_pitch_deg: float = 0.0
+    flags: int = 0
+
+
+@dataclass
+class SimTruth(Message):
+    """Sim bridge -> anyone: ground truth of the same physics step as the RobotState with the same
+    seq (key `go1/<id>/truth`; sim only). Heights are along the ground normal, pitch and roll are
+    relative to the ground plane (nose up / left side up positive)."""
+
+    TYPE: ClassVar[MessageType] = MessageType.SIM_TRUTH
+    FIELDS: ClassVar[list[tuple]] = [
+        ("sim_time_ns", "<u8"),
+        ("base_pos_m", "<f8", (3,)),
+        ("base_quat_wxyz", "<f8", (4,)),
+        ("base_lin_vel_m_s", "<f8", (3,)),
+        ("base_height_m", "<f8"),
+        ("corner_heights_m", "<f8", (4,)),
+        ("pitch_rad", "<f8"),
+        ("roll_rad", "<f8"),
+        ("ground_normal", "<f8", (3,)),
+    ]
+
+    seq: int = 0
+    stamp_ns: int = 0
+    sim_time_ns: int = 0
+    base_pos_m: np.ndarray = _zeros(3)
+    base_quat_wxyz: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    base_lin_vel_m_s: np.ndarray = _zeros(3)
+    base_height_m: float = 0.0
+    corner_heights_m: np.ndarray = _zeros(4)
+    pitch_rad: float = 0.0
+    roll_rad: float = 0.0
+    ground_normal: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+
+
+@dataclass
+class Telemetry(Message):
+    """Node -> anyone, one per control tick (key `go1/<id>/telemetry`): timing, the observation
+    fed to the policy and its raw output, and the estimator's posture."""
+
+    TYPE: ClassVar[MessageType] = MessageType.TELEMETRY
+    FIELDS: ClassVar[list[tuple]] = [
+        ("tick", "<u4"),
+        ("mode", "u1"),
+        ("contact_count", "u1"),
+        ("events", "<u2"),
+        ("deadline_ns", "<u8"),
+        ("wake_ns", "<u8"),
+        ("publish_ns", "<u8"),
+        ("state_seq", "<u4"),
+        ("state_stamp_ns", "<u8"),
+        ("inference_ns", "<u8"),
+        ("skipped_deadlines", "<u4"),
+        ("rejected_messages", "<u4"),
+        ("obs", "<f4", (_OBS_DIM,)),
+        ("action", "<f4", (NJ,)),
+        ("est_base_height_m", "<f8"),
+        ("est_corner_heights_m", "<f8", (4,)),
+        ("est_pitch_rad", "<f8"),
+        ("est_roll_rad", "<f8"),
+        ("target_height_m", "<f8"),
+        ("target_pitch_deg", "<f8"),
+    ]
+    ENUMS: ClassVar[dict[str, type]] = {"mode": NodeMode}
+
+    seq: int = 0
+    stamp_ns: int = 0
+    tick: int = 0
+    mode: int = NodeMode.PASSIVE
+    contact_count: int = 0
+    events: int = 0
+    deadline_ns: int = 0
+    wake_ns: int = 0
+    publish_ns: int = 0
+    """When this tick's JointCommand was handed to Zenoh."""
+    state_seq: int = 0
+    state_stamp_ns: int = 0
+    inference_ns: int = 0
+    """Policy inference time (0 outside POLICY mode)."""
+    skipped_deadlines: int = 0
+    """Cumulative deadlines the loop skipped because it was more than a period late."""
+    rejected_messages: int = 0
+    """Cumulative payloads the node's receivers rejected."""
+    obs: np.ndarray = _zeros(_OBS_DIM, "<f4")
+    action: np.ndarray = _zeros(NJ, "<f4")
+    est_base_height_m: float = 0.0
+    est_corner_heights_m: np.ndarray = _zeros(4)
+    est_pitch_rad: float = 0.0
+    est_roll_rad: float = 0.0
+    target_height_m: float = 0.0
+    """Posture target in effect (the sidecar's, or the latest HighLevelCommand's)."""
+    target_pitch_deg: float = 0.0
+
+
+MESSAGE_TYPES: dict[MessageType, type[Message]] = {
+    cls.TYPE: cls for cls in (RobotState, JointCommand, HighLevelCommand, SimTruth, Telemetry)
+}
+
+
+def decode_any(payload: bytes | bytearray | memoryview) -> Message:
+    """Decode a payload of any known type (dispatch on the header's msg_type)."""
+    if len(payload) < HEADER_DTYPE.itemsize:
+        raise MessageError(f"payload is {len(payload)} bytes, shorter than the {HEADER_DTYPE.itemsize}-byte header")
+    msg_type = int(np.frombuffer(payload, dtype=HEADER_DTYPE, count=1)[0]["msg_type"])
+    if msg_type not in MESSAGE_TYPES:
+        raise MessageError(f"unknown message type {msg_type}: known are {[int(t) for t in MESSAGE_TYPES]}")
+    return MESSAGE_TYPES[MessageType(msg_type)].decode(payload)
+
+
+def describe_layout(cls: type[Message]) -> dict[str, Any]:
+    """The byte layout of a message type (for the MCAP schema of its raw channel)."""
+    return {
+        "name": cls.__name__,
+        "protocol_version": PROTOCOL_VERSION,
+        "msg_type": int(cls.TYPE),
+        "size_bytes": cls.size,
+        "byte_order": "little",
+        "fields": [
+            {"name": name, "dtype": cls.dtype.fields[name][0].base.str, "shape": list(cls.dtype.fields[name][0].shape), "offset": cls.dtype.fields[name][1]}
+            for name in cls.dtype.names
+        ],
+    }
+
+
+def message_fields(msg: Message) -> dict[str, Any]:
+    """Plain-Python view of a message (lists instead of arrays), for JSON channels."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(msg):  # type: ignore[arg-type]
+        value = getattr(msg, f.name)
+        out[f.name] = value.tolist() if isinstance(value, np.ndarray) else value
+    return out

@@ -1,0 +1,55 @@
+"""The exported policy on the deploy side: onnxruntime, one observation per call, no torch."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from go1_stl.export import PolicyFileError, PolicySidecar, load_policy_sidecar
+from go1_stl.observation import ACTION_DIM, POLICY_OBS_DIM
+
+
+class OnnxPolicy:
+    """`policy(obs)` -> action for one float32 observation (POLICY_OBS_DIM,)."""
+
+    def __init__(self, sidecar: PolicySidecar) -> None:
+        import onnxruntime as ort
+
+        self.sidecar = sidecar
+        options = ort.SessionOptions()
+        # One thread, no spinning: the control loop and the bridge share a small CPU.
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        options.log_severity_level = 3
+        try:
+            self._session = ort.InferenceSession(str(sidecar.onnx_path), options, providers=["CPUExecutionProvider"])
+        except Exception as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise PolicyFileError(f"policy file {sidecar.onnx_path} is corrupted or not ONNX: {first[:200]}") from None
+        inputs, outputs = self._session.get_inputs(), self._session.get_outputs()
+        self._input = sidecar.data["onnx"]["input"]
+        self._output = sidecar.data["onnx"]["output"]
+        if [i.name for i in inputs] != [self._input] or self._output not in [o.name for o in outputs]:
+            raise PolicyFileError(
+                f"{sidecar.onnx_path} has inputs {[i.name for i in inputs]} and outputs {[o.name for o in outputs]}; "
+                f"the sidecar names '{self._input}' -> '{self._output}'"
+            )
+        if inputs[0].shape[-1] != POLICY_OBS_DIM:
+            raise PolicyFileError(f"{sidecar.onnx_path} takes observations of size {inputs[0].shape[-1]}, expected {POLICY_OBS_DIM}")
+        self._batch = np.zeros((1, POLICY_OBS_DIM), dtype=np.float32)
+        action = self(self._batch[0])
+        if action.shape != (ACTION_DIM,):
+            raise PolicyFileError(f"{sidecar.onnx_path} outputs actions of shape {action.shape}, expected ({ACTION_DIM},)")
+
+    @classmethod
+    def load(cls, path) -> "OnnxPolicy":
+        return cls(load_policy_sidecar(path))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        self._batch[0] = obs
+        return self._session.run([self._output], {self._input: self._batch})[0].reshape(-1)
+
+    def run_batch(self, obs: np.ndarray) -> np.ndarray:
+        """Actions for a batch (B, POLICY_OBS_DIM) of observations (replay's --verify)."""
+        obs = np.ascontiguousarray(obs, dtype=np.float32)
+        return np.concatenate([self._session.run([self._output], {self._input: obs[i : i + 1]})[0] for i in range(len(obs))])

@@ -1,0 +1,63 @@
+"""Posture relative to a ground plane: base height, trunk-corner heights, pitch and roll, and the
+corner error E of Appendix C.1. The bridge's ground truth and the node's estimator both use these
+functions, so their numbers mean the same thing.
+
+Conventions: the ground is the plane {p : n . p = d} with unit normal n pointing up; heights are
+signed distances along n; pitch is nose-up positive and roll left-side-up positive, both relative to
+the plane, so that h_j = h_base + x_j sin(pitch) + y_j sin(roll) for a trunk corner at (x_j, y_j).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from robots.go1 import constants as robot
+
+CORNER_POS_TRUNK_M = np.array(robot.CORNER_POS_TRUNK_M)
+
+
+@dataclass(frozen=True)
+class Posture:
+    base_height_m: float
+    corner_heights_m: np.ndarray
+    """(4,) order FR, FL, RR, RL."""
+    pitch_rad: float
+    roll_rad: float
+
+
+def posture_above_plane(base_pos: np.ndarray, base_rot: np.ndarray, normal: np.ndarray, offset_m: float) -> Posture:
+    """Posture of a trunk at `base_pos` (3,) with rotation `base_rot` (3, 3, trunk -> frame) above the
+    plane n . p = offset_m, everything expressed in the same frame."""
+    corners = base_pos + CORNER_POS_TRUNK_M @ base_rot.T
+    return Posture(
+        base_height_m=float(normal @ base_pos - offset_m),
+        corner_heights_m=corners @ normal - offset_m,
+        pitch_rad=math.asin(float(np.clip(base_rot[:, 0] @ normal, -1.0, 1.0))),
+        roll_rad=math.asin(float(np.clip(base_rot[:, 1] @ normal, -1.0, 1.0))),
+    )
+
+
+def quat_wxyz_to_rot(quat_wxyz: np.ndarray) -> np.ndarray:
+    w, x, y, z = (float(v) for v in quat_wxyz / np.linalg.norm(quat_wxyz))
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def corner_targets_m(height_m: float, pitch_deg: float) -> np.ndarray:
+    """h_j* of the four corners (FR, FL, RR, RL) for a base-height / pitch target."""
+    from go1_stl.targets import Target
+
+    return np.array(Target("deploy", height_m=height_m, pitch_deg=pitch_deg).corner_target_heights_m())
+
+
+def corner_error_m(corner_heights_m: np.ndarray, corner_targets: np.ndarray) -> float:
+    """E = 1/4 sum_j |h_j - h_j*|."""
+    return float(np.mean(np.abs(np.asarray(corner_heights_m) - corner_targets)))

@@ -1,0 +1,268 @@
+"""Replay of a deploy MCAP log: summary, plots, republishing over Zenoh, policy verification.
+
+The reader streams records and stops cleanly at a truncated tail, so the log of a killed node
+reads up to its last complete chunk.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from deploy.mcap_log import RAW_ENCODING
+from deploy.messages import JointCommand, NodeMode, RobotState, SimTruth, Telemetry
+from deploy.stats import summarize
+
+
+class LogError(ValueError):
+    """A file that is not a readable deploy log; one line."""
+
+
+@dataclass
+class LoggedMessage:
+    topic: str
+    log_ns: int
+    publish_ns: int
+    data: bytes
+
+
+@dataclass
+class DeployLog:
+    path: Path
+    messages: list[LoggedMessage] = field(default_factory=list)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    topics: set[str] = field(default_factory=set)
+    """Every channel's topic, with or without messages."""
+    raw_topics: set[str] = field(default_factory=set)
+    complete: bool = False
+    """False when the file ends without its footer (a killed writer)."""
+
+    def topic(self, name: str) -> list[LoggedMessage]:
+        return [m for m in self.messages if m.topic == name]
+
+    def raw_topic_of(self, suffix: str) -> str | None:
+        """The raw channel `go1/<id>/<suffix>`."""
+        return next((t for t in sorted(self.raw_topics) if t.endswith("/" + suffix)), None)
+
+    def decoded(self, suffix: str, cls) -> list:
+        topic = self.raw_topic_of(suffix)
+        return [cls.decode(m.data) for m in self.topic(topic)] if topic else []
+
+
+def read_log(path: Path | str) -> DeployLog:
+    from mcap.records import Attachment, Channel, Footer, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    p = Path(path)
+    if not p.is_file():
+        raise LogError(f"log not found: {p}")
+    log = DeployLog(p)
+    channels: dict[int, Channel] = {}
+    with open(p, "rb") as f:
+        reader = StreamReader(f)
+        try:
+            for record in reader.records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record
+                    log.topics.add(record.topic)
+                    if record.message_encoding == RAW_ENCODING:
+                        log.raw_topics.add(record.topic)
+                elif isinstance(record, Message):
+                    channel = channels.get(record.channel_id)
+                    if channel is not None:
+                        log.messages.append(LoggedMessage(channel.topic, record.log_time, record.publish_time, bytes(record.data)))
+                elif isinstance(record, Attachment):
+                    log.attachments[record.name] = bytes(record.data)
+                elif isinstance(record, Metadata):
+                    log.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Footer):
+                    log.complete = True
+        except Exception as err:  # a truncated tail ends the stream mid-record
+            if not channels:
+                raise LogError(f"{p} is not a readable MCAP file: {type(err).__name__}: {str(err)[:120]}") from None
+    if not log.raw_topics:
+        raise LogError(f"{p} holds no go1-stl deploy channels")
+    log.messages.sort(key=lambda m: m.log_ns)
+    return log
+
+
+def topic_table(log: DeployLog) -> list[dict[str, Any]]:
+    """Per topic: count, mean rate (Hz) and the largest gap between messages (ms)."""
+    rows = []
+    for topic in sorted(log.topics):
+        times = np.array([m.log_ns for m in log.topic(topic)], dtype=np.int64)
+        span_s = (times[-1] - times[0]) * 1e-9 if len(times) > 1 else 0.0
+        gaps = np.diff(times) * 1e-6 if len(times) > 1 else np.zeros(0)
+        rows.append(
+            {
+                "topic": topic,
+                "count": int(len(times)),
+                "rate_hz": round((len(times) - 1) / span_s, 2) if span_s > 0 else None,
+                "max_gap_ms": round(float(gaps.max()), 3) if gaps.size else None,
+            }
+        )
+    return rows
+
+
+def summarize_log(log: DeployLog) -> dict[str, Any]:
+    """The same summary the node printed at the end of the run."""
+    counts: dict[str, int] = {topic: 0 for topic in log.topics}
+    for m in log.messages:
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+    return summarize(log.decoded("telemetry", Telemetry), log.decoded("truth", SimTruth), counts)
+
+
+def format_topic_table(rows: list[dict[str, Any]]) -> str:
+    width = max(len(r["topic"]) for r in rows) if rows else 5
+    lines = [f"{'topic':{width}s}  {'count':>7s}  {'rate Hz':>8s}  {'max gap ms':>10s}"]
+    for r in rows:
+        rate = "-" if r["rate_hz"] is None else f"{r['rate_hz']:.1f}"
+        gap = "-" if r["max_gap_ms"] is None else f"{r['max_gap_ms']:.1f}"
+        lines.append(f"{r['topic']:{width}s}  {r['count']:7d}  {rate:>8s}  {gap:>10s}")
+    return "\n".join(lines)
+
+
+def verify_policy(log: DeployLog, policy_path: Path | str) -> dict[str, Any]:
+    """Re-run the policy on the observations the node fed it; the largest action difference."""
+    from deploy.policy import OnnxPolicy
+
+    ticks = [t for t in log.decoded("telemetry", Telemetry) if t.mode == NodeMode.POLICY and t.inference_ns > 0]
+    if not ticks:
+        raise LogError(f"{log.path} has no policy ticks to verify (the policy never ran)")
+    policy = OnnxPolicy.load(policy_path)
+    obs = np.stack([t.obs for t in ticks])
+    logged = np.stack([t.action for t in ticks])
+    actions = policy.run_batch(obs)
+    return {"ticks": len(ticks), "max_abs_action_diff": float(np.max(np.abs(actions - logged)))}
+
+
+def plot_log(log: DeployLog, out_dir: Path | str) -> list[Path]:
+    """PNG plots: joint tracking, base height / pitch, corner error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from deploy.posture import corner_targets_m
+    from robots.go1 import constants as robot
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    telemetry = log.decoded("telemetry", Telemetry)
+    if not telemetry:
+        raise LogError(f"{log.path} has no telemetry to plot")
+    t0 = telemetry[0].deadline_ns
+    states = log.decoded("state", RobotState)
+    commands = log.decoded("cmd", JointCommand)
+    truths = {t.seq: t for t in log.decoded("truth", SimTruth)}
+    paths = []
+
+    fig, axes = plt.subplots(4, 3, figsize=(13, 10), sharex=True)
+    ts = np.array([(s.stamp_ns - t0) * 1e-9 for s in states])
+    tc = np.array([(c.stamp_ns - t0) * 1e-9 for c in commands])
+    q = np.array([s.q_rad for s in states]) if states else np.zeros((0, robot.NUM_JOINTS))
+    q_des = np.array([c.q_des_rad if c.mode else np.full(robot.NUM_JOINTS, np.nan) for c in commands]) if commands else np.zeros((0, robot.NUM_JOINTS))
+    for j, ax in enumerate(axes.flat):
+        ax.plot(ts, q[:, j], lw=0.8, label="measured")
+        ax.plot(tc, q_des[:, j], lw=0.8, ls="--", label="target (PD)")
+        ax.set_title(robot.JOINT_NAMES[j], fontsize=9)
+    axes[0, 0].legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle("joint tracking (rad)")
+    fig.tight_layout()
+    paths.append(out / "joint_tracking.png")
+    fig.savefig(paths[-1], dpi=80)
+    plt.close(fig)
+
+    tt = np.array([(t.deadline_ns - t0) * 1e-9 for t in telemetry])
+    truth_rows = [truths.get(t.state_seq) for t in telemetry]
+    has = np.array([tr is not None for tr in truth_rows])
+    th = np.array([tr.base_height_m if tr else np.nan for tr in truth_rows])
+    tp = np.degrees([tr.pitch_rad if tr else np.nan for tr in truth_rows])
+    fig, (ax_h, ax_p) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    ax_h.plot(tt, [t.est_base_height_m for t in telemetry], label="estimator")
+    if has.any():
+        ax_h.plot(tt, th, label="truth (bridge)")
+    ax_h.plot(tt, [t.target_height_m for t in telemetry], ls=":", label="target")
+    ax_h.set_ylabel("base height (m)")
+    ax_h.legend(fontsize=8)
+    ax_p.plot(tt, np.degrees([t.est_pitch_rad for t in telemetry]), label="estimator")
+    if has.any():
+        ax_p.plot(tt, tp, label="truth (bridge)")
+    ax_p.plot(tt, [t.target_pitch_deg for t in telemetry], ls=":", label="target")
+    ax_p.set_ylabel("pitch (deg, nose up)")
+    ax_p.set_xlabel("time (s)")
+    _shade_modes(ax_h, tt, telemetry)
+    _shade_modes(ax_p, tt, telemetry)
+    fig.tight_layout()
+    paths.append(out / "base_height_pitch.png")
+    fig.savefig(paths[-1], dpi=80)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    targets = [corner_targets_m(t.target_height_m, t.target_pitch_deg) for t in telemetry]
+    est_e = [np.mean(np.abs(np.asarray(t.est_corner_heights_m) - h)) * 100 for t, h in zip(telemetry, targets)]
+    ax.plot(tt, est_e, label="E estimator")
+    if has.any():
+        tru_e = [np.mean(np.abs(tr.corner_heights_m - h)) * 100 if tr else np.nan for tr, h in zip(truth_rows, targets)]
+        ax.plot(tt, tru_e, label="E truth (bridge)")
+    ax.set_ylabel("corner error E (cm)")
+    ax.set_xlabel("time (s)")
+    ax.legend(fontsize=8)
+    _shade_modes(ax, tt, telemetry)
+    fig.tight_layout()
+    paths.append(out / "corner_error.png")
+    fig.savefig(paths[-1], dpi=80)
+    plt.close(fig)
+    return paths
+
+
+def _shade_modes(ax, tt: np.ndarray, telemetry: list[Telemetry]) -> None:
+    colours = {NodeMode.PASSIVE: "0.9", NodeMode.STAND_UP: "#dde8f7", NodeMode.POLICY: "#e2f5e2", NodeMode.DAMPING: "#f7dddd"}
+    modes = np.array([t.mode for t in telemetry])
+    start = 0
+    for i in range(1, len(modes) + 1):
+        if i == len(modes) or modes[i] != modes[start]:
+            ax.axvspan(tt[start], tt[min(i, len(tt) - 1)], color=colours[NodeMode(modes[start])], zorder=-1, lw=0)
+            start = i
+
+
+def republish(log: DeployLog, port: int, speed: float = 1.0, robot_id: str | None = None, log_fn: Callable[[str], None] = print, wait_for_subscriber_s: float = 5.0) -> int:
+    """Publish the raw messages again over Zenoh (listening on tcp/127.0.0.1:<port>) at the
+    recorded timing (divided by `speed`), on their recorded keys (or with `robot_id` swapped in).
+    Returns the number of messages sent."""
+    from deploy.transport import Sender, open_session
+
+    session = open_session(port, listen=True)
+    sent = 0
+    try:
+        senders = {}
+        for topic in sorted(log.raw_topics):
+            key = topic if robot_id is None else "/".join([topic.split("/")[0], robot_id, *topic.split("/")[2:]])
+            senders[topic] = Sender(session, key, block=True)
+        # Give a subscriber that connects to us a moment to appear.
+        deadline = time.monotonic() + wait_for_subscriber_s
+        while time.monotonic() < deadline and not session.info.peers_zid():
+            time.sleep(0.01)
+        time.sleep(0.2)
+        raw = [m for m in log.messages if m.topic in senders]
+        if not raw:
+            return 0
+        start_log, start_wall = raw[0].log_ns, time.monotonic_ns()
+        log_fn(f"replay: republishing {len(raw)} messages on {len(senders)} keys via tcp/127.0.0.1:{port} at {speed:g}x")
+        for m in raw:
+            due = start_wall + int((m.log_ns - start_log) / speed)
+            delay = due - time.monotonic_ns()
+            if delay > 0:
+                time.sleep(delay * 1e-9)
+            senders[m.topic].put_raw(m.data)
+            sent += 1
+    finally:
+        session.close()
+    return sent

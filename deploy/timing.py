@@ -1,0 +1,34 @@
+"""Monotonic-deadline waiting shared by the deploy node and the sim bridge: sleep until shortly
+before the deadline (the OS wakes us late by tens to hundreds of microseconds), then spin. The
+spin yields the CPU on every turn, so that on a small machine the Zenoh I/O threads that deliver
+the next message are not starved by the spinning loop."""
+
+from __future__ import annotations
+
+import os
+import time
+
+
+def sleep_until(deadline_ns: int, spin_ns: int) -> int:
+    """Block until CLOCK_MONOTONIC reaches `deadline_ns`; returns the wake-up time (ns)."""
+    remaining_ns = deadline_ns - time.monotonic_ns()
+    if remaining_ns > spin_ns:
+        time.sleep((remaining_ns - spin_ns) * 1e-9)
+    while (now := time.monotonic_ns()) < deadline_ns:
+        os.sched_yield()
+    return now
+
+
+def request_realtime(priority: int | None) -> str:
+    """Run the calling thread (and the threads it starts afterwards, e.g. Zenoh's) under
+    SCHED_FIFO at `priority` (1-99) when the OS allows it; returns what was obtained. Call it
+    before opening the Zenoh session."""
+    if not priority:
+        return "normal scheduling"
+    if not 1 <= priority <= 99:
+        raise ValueError(f"real-time priority {priority} is out of range: accepted values are 1 to 99 (--rt-priority)")
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as err:
+        return f"normal scheduling (SCHED_FIFO {priority} refused: {err.strerror})"
+    return f"SCHED_FIFO priority {priority}"

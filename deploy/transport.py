@@ -1,0 +1,221 @@
+"""Zenoh transport: loopback-only peer sessions, the key-expression scheme, and typed
+publishers/receivers for the binary messages.
+
+Key expressions (`<robot-id>` defaults to `go1`):
+
+| key | message | from -> to | congestion control |
+| --- | --- | --- | --- |
+| `go1/<robot-id>/state` | RobotState, 400 Hz | bridge (motor side) -> node | DROP (freshest wins) |
+| `go1/<robot-id>/cmd` | JointCommand, 50 Hz | node -> bridge | BLOCK |
+| `go1/<robot-id>/highcmd` | HighLevelCommand | operator -> node | BLOCK |
+| `go1/<robot-id>/telemetry` | Telemetry, 50 Hz | node -> anyone | DROP |
+| `go1/<robot-id>/truth` | SimTruth, 400 Hz (sim only) | bridge -> anyone | DROP |
+
+Sessions run in peer mode with multicast and gossip scouting off; the side that serves (the bridge,
+or replay's republisher) listens on `tcp/127.0.0.1:<port>`, the others connect to it and listen on
+nothing. The config is always built from JSON5 here: a default `zenoh.Config()` would join a
+multicast scouting group.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import time
+from dataclasses import dataclass
+from typing import Generic, TypeVar
+
+from deploy.messages import Message, MessageError
+
+LOOPBACK_HOST = "127.0.0.1"
+DEFAULT_PORT = 7447
+DEFAULT_ROBOT_ID = "go1"
+_ROBOT_ID_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+class TransportError(RuntimeError):
+    """A transport set-up problem (port in use, bad robot id, peer never appeared); one line."""
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of one robot."""
+
+    robot_id: str = DEFAULT_ROBOT_ID
+
+    def __post_init__(self) -> None:
+        if not _ROBOT_ID_RE.match(self.robot_id):
+            raise TransportError(
+                f"robot id '{self.robot_id}' is invalid: use 1 to 64 letters, digits, '_' or '-' (--robot-id)"
+            )
+
+    @property
+    def state(self) -> str:
+        return f"go1/{self.robot_id}/state"
+
+    @property
+    def cmd(self) -> str:
+        return f"go1/{self.robot_id}/cmd"
+
+    @property
+    def highcmd(self) -> str:
+        return f"go1/{self.robot_id}/highcmd"
+
+    @property
+    def telemetry(self) -> str:
+        return f"go1/{self.robot_id}/telemetry"
+
+    @property
+    def truth(self) -> str:
+        return f"go1/{self.robot_id}/truth"
+
+
+def check_port(port: int) -> int:
+    if not isinstance(port, int) or not 1 <= port <= 65535:
+        raise TransportError(f"port {port!r} is invalid: accepted values are 1 to 65535 (--port)")
+    return port
+
+
+def endpoint(port: int) -> str:
+    return f"tcp/{LOOPBACK_HOST}:{check_port(port)}"
+
+
+def session_config(port: int, listen: bool) -> dict:
+    """The Zenoh session configuration (as a dict; serialised to JSON5 by `open_session`)."""
+    ep = endpoint(port)
+    return {
+        "mode": "peer",
+        "listen": {"endpoints": [ep] if listen else [], "exit_on_failure": True},
+        "connect": {
+            "endpoints": [] if listen else [ep],
+            # A peer that is not there yet is retried in the background; callers time out on data.
+            "retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5},
+        },
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {"shared_memory": {"enabled": False}},
+        "adminspace": {"enabled": False},
+    }
+
+
+def open_session(port: int, listen: bool):
+    """A peer session on `tcp/127.0.0.1:<port>`: listening (serving side) or connecting."""
+    import zenoh
+
+    config = zenoh.Config.from_json5(json.dumps(session_config(port, listen)))
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as err:
+        text = str(err)
+        if "in use" in text:
+            raise TransportError(f"port {port} on {LOOPBACK_HOST} is already in use: choose another --port") from None
+        raise TransportError(f"cannot open a Zenoh session on {endpoint(port)}: {text.splitlines()[0][:200]}") from None
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((LOOPBACK_HOST, 0))
+        return int(sock.getsockname()[1])
+
+
+class Sender:
+    """Publisher of one message type on one key; stamps `seq` and `stamp_ns` on send."""
+
+    def __init__(self, session, key: str, block: bool) -> None:
+        import zenoh
+
+        self.key = key
+        self._publisher = session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+        )
+        self._seq = 0
+
+    def send(self, msg: Message, seq: int | None = None) -> tuple[bytes, int]:
+        """Publish `msg` with the next sequence number (or `seq`) and the current monotonic time
+        as its stamp; returns (payload, publish time ns)."""
+        self._seq += 1
+        msg.seq = self._seq if seq is None else seq
+        msg.stamp_ns = time.monotonic_ns()
+        payload = msg.encode()
+        self._publisher.put(payload)
+        return payload, msg.stamp_ns
+
+    def put_raw(self, payload: bytes) -> None:
+        """Publish bytes as they are (replay's republisher, fault tests)."""
+        self._publisher.put(payload)
+
+    def close(self) -> None:
+        self._publisher.undeclare()
+
+
+_M = TypeVar("_M", bound=Message)
+
+
+@dataclass
+class Received(Generic[_M]):
+    msg: _M
+    payload: bytes
+    recv_ns: int
+    """When the receiver took it off the channel (monotonic)."""
+
+
+@dataclass
+class Rejected:
+    key: str
+    payload: bytes
+    recv_ns: int
+    reason: str
+
+
+class Receiver(Generic[_M]):
+    """Subscriber of one message type on one key. Samples wait in a Zenoh ring channel (no Python
+    callback thread, so no GIL contention with the control loop); `poll` drains it, validates each
+    payload and counts the rejected ones."""
+
+    def __init__(self, session, key: str, message_type: type[_M], capacity: int = 64) -> None:
+        import zenoh
+
+        self.key = key
+        self.message_type = message_type
+        self._subscriber = session.declare_subscriber(key, zenoh.handlers.RingChannel(capacity))
+        self.rejected_count = 0
+        self.last_rejection = ""
+
+    def drain(self) -> list[tuple[bytes, int]]:
+        """Take every waiting payload off the channel, undecoded: (payload, receive time ns)."""
+        out = []
+        while (sample := self._subscriber.try_recv()) is not None:
+            out.append((sample.payload.to_bytes(), time.monotonic_ns()))
+        return out
+
+    def newest_valid(self, drained: list[tuple[bytes, int]]) -> Received[_M] | None:
+        """The newest payload of `drained` that decodes (rejections are counted by `decode`)."""
+        for payload, recv_ns in reversed(drained):
+            try:
+                return Received(self.message_type.decode(payload), payload, recv_ns)
+            except MessageError:
+                continue
+        return None
+
+    def decode(self, drained: list[tuple[bytes, int]]) -> tuple[list[Received[_M]], list[Rejected]]:
+        """Validate drained payloads; counts and returns the rejected ones."""
+        accepted: list[Received[_M]] = []
+        rejected: list[Rejected] = []
+        for payload, recv_ns in drained:
+            try:
+                accepted.append(Received(self.message_type.decode(payload), payload, recv_ns))
+            except MessageError as err:
+                self.rejected_count += 1
+                self.last_rejection = str(err)
+                rejected.append(Rejected(self.key, payload, recv_ns, str(err)))
+        return accepted, rejected
+
+    def poll(self) -> tuple[list[Received[_M]], list[Rejected]]:
+        return self.decode(self.drain())
+
+    def close(self) -> None:
+        self._subscriber.undeclare()

@@ -1,0 +1,103 @@
+"""`go1-stl deploy POLICY`: the 50 Hz deploy node; `--dry-run` also starts the sim bridge."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "run an exported policy at 50 Hz over Zenoh (--dry-run: against the C MuJoCo sim bridge) and log to MCAP"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("policy", metavar="POLICY", help="export folder, its policy.json or its policy.onnx")
+    parser.add_argument("--dry-run", action="store_true", help="start the sim bridge too (separate process) and print a summary")
+    parser.add_argument("--duration", type=float, default=None, help="seconds to run (required with --dry-run; default otherwise: until Ctrl-C)")
+    parser.add_argument("--port", type=int, default=None, help="Zenoh port on 127.0.0.1 (default: 7447; --dry-run: a free port)")
+    parser.add_argument("--robot-id", default="go1", help="robot id in the key expressions go1/<id>/... (default: go1)")
+    parser.add_argument("--log", default=None, help="MCAP log path (default: logs/deploy/<time>.mcap)")
+    parser.add_argument("--no-log", action="store_true", help="do not write an MCAP log")
+    parser.add_argument("--summary-json", default=None, help="also write the run summary as JSON here")
+    parser.add_argument("--velocity", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("VX", "VY", "WZ"), help="velocity command until a high-level command changes it (default: 0 0 0)")
+    parser.add_argument("--connect-timeout-s", type=float, default=10.0, help="give up when no robot state arrives within this long (default: 10)")
+    parser.add_argument("--passive-s", type=float, default=0.5, help="damped start before standing up (default: 0.5)")
+    parser.add_argument("--standup-s", type=float, default=1.5, help="stand-up interpolation time (default: 1.5)")
+    parser.add_argument("--standup-hold-s", type=float, default=0.5, help="hold the default pose this long before the policy (default: 0.5)")
+    parser.add_argument("--rt-priority", type=int, default=None, help="run under SCHED_FIFO at this priority (1-99) when allowed (--dry-run: the bridge too)")
+    parser.add_argument("--stand-only", action="store_true", help="stand up and hold the default pose; never run the policy")
+    bridge = parser.add_argument_group("sim bridge (--dry-run only)")
+    bridge.add_argument("--scene", default=None, help="flat or ramp (default: the policy target's terrain)")
+    bridge.add_argument("--slope-deg", type=float, default=None, help="ramp angle (default: the policy target's slope)")
+    bridge.add_argument("--friction", type=float, nargs=2, metavar=("LO", "HI"), help="randomise ground/foot friction")
+    bridge.add_argument("--added-mass-kg", type=float, nargs=2, metavar=("LO", "HI"), help="randomise trunk added mass")
+    bridge.add_argument("--latency-ms", type=float, nargs=2, metavar=("LO", "HI"), help="randomise command latency")
+    bridge.add_argument("--seed", type=int, default=0, help="randomisation seed (default: 0)")
+
+
+def _bridge_args(args: argparse.Namespace, target: dict) -> list[str]:
+    slope = args.slope_deg if args.slope_deg is not None else float(target.get("slope_deg", 0.0))
+    scene = args.scene or ("ramp" if slope > 0 else "flat")
+    out = ["--scene", scene, "--slope-deg", f"{slope:g}", "--seed", str(args.seed)]
+    if args.rt_priority:
+        # The node must win the CPU over the bridge it waits for.
+        out += ["--rt-priority", str(max(1, args.rt_priority - 10))]
+    for flag, value in (("--friction", args.friction), ("--added-mass-kg", args.added_mass_kg), ("--latency-ms", args.latency_ms)):
+        if value:
+            out += [flag, *(f"{v:g}" for v in value)]
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import time
+    from pathlib import Path
+
+    from deploy.messages import MessageError
+    from deploy.safety import SafetyConfig
+    from deploy.stats import format_summary
+    from deploy.transport import DEFAULT_PORT, TransportError, check_port, free_port
+    from go1_stl.cli import UserError
+    from go1_stl.export import PolicyFileError, load_policy_sidecar
+
+    for name in ("passive_s", "standup_s", "standup_hold_s", "connect_timeout_s"):
+        if not getattr(args, name) >= 0 or (name in ("standup_s", "connect_timeout_s") and getattr(args, name) == 0):
+            raise UserError(f"--{name.replace('_', '-')} must be a positive number of seconds, got {getattr(args, name)}")
+    if args.dry_run and args.duration is None:
+        raise UserError("--dry-run needs --duration SECONDS")
+    if args.duration is not None and not args.duration > 0:
+        raise UserError(f"--duration must be > 0 seconds, got {args.duration}")
+    if args.scene is not None and args.scene not in ("flat", "ramp"):
+        raise UserError(f"unknown scene '{args.scene}': accepted scenes are flat, ramp")
+    if not args.dry_run and (args.scene or args.slope_deg is not None or args.friction or args.added_mass_kg or args.latency_ms):
+        raise UserError("--scene, --slope-deg, --friction, --added-mass-kg and --latency-ms configure the sim bridge: use them with --dry-run")
+    try:
+        sidecar = load_policy_sidecar(args.policy)
+        port = check_port(args.port) if args.port is not None else (free_port() if args.dry_run else DEFAULT_PORT)
+        log_path = None
+        if not args.no_log:
+            log_path = Path(args.log) if args.log else Path("logs") / "deploy" / f"{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+        from deploy.node import DeployNode, NodeConfig
+
+        config = NodeConfig(
+            port=port,
+            robot_id=args.robot_id,
+            duration_s=args.duration,
+            connect_timeout_s=args.connect_timeout_s,
+            velocity_command=tuple(args.velocity),
+            safety=SafetyConfig(passive_s=args.passive_s, standup_s=args.standup_s, standup_hold_s=args.standup_hold_s, run_policy=not args.stand_only),
+            log_path=log_path,
+            rt_priority=args.rt_priority,
+        )
+        if args.dry_run:
+            from deploy.dry_run import dry_run
+
+            summary = dry_run(sidecar.path, config, _bridge_args(args, sidecar.target))
+        else:
+            summary = DeployNode(sidecar.path, config).run()
+    except (PolicyFileError, TransportError, MessageError) as err:
+        raise UserError(str(err)) from None
+    print(format_summary(summary))
+    if log_path is not None:
+        print(f"log              {log_path}")
+    if args.summary_json:
+        Path(args.summary_json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.summary_json).write_text(json.dumps(summary, indent=2) + "\n")
+    return 0

@@ -1,0 +1,63 @@
+"""`go1-stl replay LOG.mcap`: summary table, plots, republishing and policy verification."""
+
+from __future__ import annotations
+
+import argparse
+
+HELP = "summarise a deploy MCAP log, plot it, republish it over Zenoh, or verify a policy against it"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", metavar="LOG.mcap", help="a log written by go1-stl deploy")
+    parser.add_argument("--plots", default=None, help="folder for the PNG plots (default: LOG_plots next to the log)")
+    parser.add_argument("--no-plots", action="store_true", help="do not write plots")
+    parser.add_argument("--summary-json", default=None, help="also write the summary (run summary + topic table) as JSON here")
+    parser.add_argument("--verify", default=None, metavar="POLICY", help="re-run POLICY on the logged observations and report the largest action difference")
+    parser.add_argument("--republish", action="store_true", help="publish the raw messages again over Zenoh at the recorded timing")
+    parser.add_argument("--port", type=int, default=7447, help="--republish: listen on tcp/127.0.0.1:PORT (default: 7447)")
+    parser.add_argument("--speed", type=float, default=1.0, help="--republish: time scale, 2 = twice as fast (default: 1)")
+    parser.add_argument("--robot-id", default=None, help="--republish: publish under go1/<id>/... instead of the recorded id")
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from deploy.replay import LogError, format_topic_table, plot_log, read_log, republish, summarize_log, topic_table, verify_policy
+    from deploy.stats import format_summary
+    from deploy.transport import Keys, TransportError, check_port
+    from go1_stl.cli import UserError
+    from go1_stl.export import PolicyFileError
+
+    if not args.speed > 0:
+        raise UserError(f"--speed must be > 0, got {args.speed}")
+    try:
+        if args.republish:
+            check_port(args.port)
+            if args.robot_id is not None:
+                Keys(args.robot_id)
+        log = read_log(args.log)
+        summary = summarize_log(log)
+        rows = topic_table(log)
+        print(f"log              {log.path}" + ("" if log.complete else "  (no footer: the writer was killed; read up to its last chunk)"))
+        print(format_topic_table(rows))
+        print(format_summary(summary))
+        result = {"summary": summary, "topics": rows, "complete": log.complete}
+        if not args.no_plots:
+            out = Path(args.plots) if args.plots else log.path.with_name(log.path.stem + "_plots")
+            paths = plot_log(log, out)
+            print("plots            " + ", ".join(str(p) for p in paths))
+        if args.verify:
+            check = verify_policy(log, args.verify)
+            result["verify"] = check
+            print(f"verify           {check['ticks']} policy ticks, largest action difference {check['max_abs_action_diff']:.3g}")
+        if args.republish:
+            sent = republish(log, args.port, args.speed, args.robot_id)
+            result["republished"] = sent
+            print(f"republished      {sent} messages")
+    except (LogError, PolicyFileError, TransportError) as err:
+        raise UserError(str(err)) from None
+    if args.summary_json:
+        Path(args.summary_json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.summary_json).write_text(json.dumps(result, indent=2) + "\n")
+    return 0

@@ -1,0 +1,39 @@
+"""Small deterministic torch policies for the deploy tests, exported through `export_policy`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from rsl_rl.modules import MLP, EmpiricalNormalization
+
+from go1_stl.export import ExportPaths, export_policy
+from go1_stl.observation import ACTION_DIM, POLICY_OBS_DIM
+from go1_stl.targets import resolve_target
+
+
+class NormalisedMLP(torch.nn.Module):
+    """An actor shaped like rsl-rl's: empirical observation normaliser, then an MLP. The normaliser
+    statistics are fitted on random observations so that it is not the identity; the last layer
+    is scaled down so the actions stay small (the robot keeps standing)."""
+
+    def __init__(self, seed: int = 0, hidden: tuple[int, ...] = (64, 64), output_gain: float = 0.05) -> None:
+        super().__init__()
+        gen = torch.Generator().manual_seed(seed)
+        torch.manual_seed(seed)
+        self.obs_normalizer = EmpiricalNormalization(POLICY_OBS_DIM)
+        self.mlp = MLP(POLICY_OBS_DIM, ACTION_DIM, hidden, "elu")
+        with torch.no_grad():
+            last = [m for m in self.mlp.modules() if isinstance(m, torch.nn.Linear)][-1]
+            last.weight.mul_(output_gain)
+            last.bias.zero_()
+        self.obs_normalizer.train()
+        self.obs_normalizer.update(torch.randn(256, POLICY_OBS_DIM, generator=gen) * 0.5 + 0.1)
+        self.eval()
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.obs_normalizer(obs))
+
+
+def export_test_policy(out_dir: Path, seed: int = 0, target: str = "height20") -> ExportPaths:
+    return export_policy(NormalisedMLP(seed), out_dir, target=resolve_target(target).as_dict(), run_info={"source": "tests/deploy fixture", "seed": seed})
