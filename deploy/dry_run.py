@@ -7,17 +7,26 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Callable
 
 from deploy.node import DeployNode, NodeConfig
+from deploy.transport import TransportError
 
 BRIDGE_EXIT_TIMEOUT_S = 10.0
+BRIDGE_START_TIMEOUT_S = 120.0
+"""Starting the bridge process imports MuJoCo (and whatever the `sim` package imports)."""
+BRIDGE_READY_LINE = "bridge: serving"
+
+
+GO1_STL_CLI = [sys.executable, "-c", "import sys; from go1_stl.cli import main; sys.exit(main())"]
+"""`go1-stl` in a subprocess (`python -m go1_stl.cli` would load the CLI twice, as __main__ too)."""
 
 
 def bridge_command(port: int, robot_id: str, bridge_args: list[str], stats_path: Path, duration_s: float) -> list[str]:
     return [
-        sys.executable, "-m", "go1_stl.cli", "bridge",
+        *GO1_STL_CLI, "bridge",
         "--port", str(port), "--robot-id", robot_id,
         "--stats-json", str(stats_path), "--duration", f"{duration_s:g}",
         *bridge_args,
@@ -47,6 +56,7 @@ def dry_run(policy_path: Path | str, config: NodeConfig, bridge_args: list[str],
             return f"the sim bridge exited ({proc.returncode}): {lines[-1] if lines else 'no output'}"
 
         try:
+            _wait_ready(stderr_path, bridge_died)
             summary = node.run(peer_check=bridge_died, log=log)
         finally:
             if proc.poll() is None:
@@ -61,3 +71,14 @@ def dry_run(policy_path: Path | str, config: NodeConfig, bridge_args: list[str],
             log(bridge_output)
         summary["bridge_stats"] = json.loads(stats_path.read_text()) if stats_path.is_file() else None
     return summary
+
+
+def _wait_ready(output_path: Path, died: Callable[[], str | None]) -> None:
+    deadline = time.monotonic() + BRIDGE_START_TIMEOUT_S
+    while BRIDGE_READY_LINE not in output_path.read_text():
+        reason = died()
+        if reason:
+            raise TransportError(reason)
+        if time.monotonic() > deadline:
+            raise TransportError(f"the sim bridge did not start within {BRIDGE_START_TIMEOUT_S:g} s")
+        time.sleep(0.05)

@@ -13,7 +13,7 @@ Key expressions (`<robot-id>` defaults to `go1`):
 
 Sessions run in peer mode with multicast and gossip scouting off; the side that serves (the bridge,
 or replay's republisher) listens on `tcp/127.0.0.1:<port>`, the others connect to it and listen on
-nothing. The config is always built from JSON5 here: a default `zenoh.Config()` would join a
+nothing. The config is always built from JSON5 here: a default-constructed Zenoh config would join a
 multicast scouting group.
 """
 

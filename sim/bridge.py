@@ -203,7 +203,10 @@ class SimBridge:
         self.motor_mode = CommandMode.PD
 
     def step(self) -> None:
+        """One physics step, then the derived quantities (sensors, contacts, actuator forces) at
+        the new state, so that a RobotState and a SimTruth describe one instant."""
         mujoco.mj_step(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
 
     def foot_forces(self) -> np.ndarray:
         """Normal contact force (N) on each foot from the ground."""

@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             rt_priority=args.rt_priority,
         )
-        stats = run_bridge(config)
+        stats = run_bridge(config, log=lambda line: print(line, flush=True))
     except (TransportError, BridgeError, ValueError) as err:
         raise UserError(str(err)) from None
     if args.stats_json:

@@ -1,0 +1,137 @@
+"""The sim bridge: PD law through the position actuators, damping, the stand, randomisation, and the
+real process over Zenoh damping when no command comes."""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+import pytest
+
+from deploy.messages import CommandFlag, CommandMode, JointCommand, RobotState, StateFlag
+from deploy.transport import Receiver, Sender, open_session
+from robots.go1 import constants as robot
+from sim.bridge import PHYSICS_DT_S, BridgeConfig, BridgeError, SimBridge
+from tests.deploy.conftest import start_cli, stop, wait_for_line
+
+LIMIT = np.array(robot.TORQUE_LIMIT_NM)
+
+
+def pd_cmd(q_des, kp=40.0, kd=1.0, dq_des=0.0, tau_ff=0.0, release=True) -> JointCommand:
+    n = robot.NUM_JOINTS
+    return JointCommand(
+        mode=CommandMode.PD,
+        flags=int(CommandFlag.RELEASE_STAND) if release else 0,
+        q_des_rad=np.asarray(q_des, dtype=float),
+        dq_des_rad_s=np.full(n, dq_des),
+        kp_nm_rad=np.full(n, kp),
+        kd_nms_rad=np.full(n, kd),
+        tau_ff_nm=np.full(n, tau_ff),
+    )
+
+
+def test_timestep_is_the_pd_rate():
+    bridge = SimBridge(BridgeConfig())
+    assert bridge.model.opt.timestep == PHYSICS_DT_S == 1.0 / 400.0
+
+
+@pytest.mark.parametrize("offset_rad, dq_des, tau_ff", [(0.05, 0.3, 0.7), (0.9, 0.0, 0.0)])
+def test_pd_law_is_exact(offset_rad, dq_des, tau_ff):
+    """tau = clip(kp (q_des - q) + kd (dq_des - dq) + tau_ff), as the state reports it."""
+    bridge = SimBridge(BridgeConfig(stand=True))
+    q_des = np.array(robot.DEFAULT_JOINT_POS_RAD) + offset_rad
+    bridge.apply_command(pd_cmd(q_des, kp=35.0, kd=0.8, dq_des=dq_des, tau_ff=tau_ff, release=False))
+    for _ in range(3):
+        bridge.step()
+        state = bridge.robot_state()
+        expected = np.clip(35.0 * (q_des - state.q_rad) + 0.8 * (dq_des - state.dq_rad_s) + tau_ff, -LIMIT, LIMIT)
+        np.testing.assert_allclose(state.tau_est_nm, expected, atol=1e-9)
+    if offset_rad > 0.5:
+        assert np.any(np.abs(expected) == LIMIT)  # the large offset saturates
+
+
+def test_damping_without_command_and_the_stand():
+    bridge = SimBridge(BridgeConfig(stand=True))
+    home = bridge.data.qpos[:7].copy()
+    for _ in range(400):
+        bridge.step()
+    state = bridge.robot_state()
+    assert state.motor_mode == CommandMode.DAMPING and state.flags & StateFlag.ON_STAND
+    np.testing.assert_allclose(state.tau_est_nm, -2.0 * state.dq_rad_s, atol=1e-9)
+    np.testing.assert_allclose(bridge.data.qpos[:3], home[:3], atol=2e-3)  # held by the stand
+    bridge.apply_command(JointCommand(mode=CommandMode.DAMPING, flags=int(CommandFlag.RELEASE_STAND), kd_nms_rad=np.full(12, 2.0)))
+    for _ in range(400):
+        bridge.step()
+    assert not bridge.robot_state().flags & StateFlag.ON_STAND
+    assert bridge.data.qpos[2] < home[2] - 0.05  # off the stand and damped only: it sinks
+
+
+def test_randomisation():
+    config = BridgeConfig(friction_range=(0.4, 0.6), added_mass_range_kg=(1.0, 2.0), latency_range_ms=(3.0, 5.0), seed=3)
+    bridge = SimBridge(config)
+    base = SimBridge(BridgeConfig())
+    rnd = bridge.randomisation
+    assert 0.4 <= rnd["friction"] <= 0.6 and 1.0 <= rnd["added_mass_kg"] <= 2.0 and 3.0 <= rnd["command_latency_ms"] <= 5.0
+    foot = bridge.model.geom(robot.FOOT_GEOM_NAMES[0]).id
+    assert bridge.model.geom_friction[foot, 0] == rnd["friction"]
+    trunk = bridge.model.body(robot.TRUNK_BODY_NAME).id
+    assert bridge.model.body_mass[trunk] == pytest.approx(base.model.body_mass[trunk] + rnd["added_mass_kg"])
+    assert bridge.command_latency_ns == int(rnd["command_latency_ms"] * 1e6)
+    assert SimBridge(config).randomisation == rnd  # seeded
+    with pytest.raises(BridgeError, match="LO <= HI"):
+        BridgeConfig(friction_range=(0.8, 0.2))
+
+
+def test_contacts_and_truth_standing_on_the_ground():
+    bridge = SimBridge(BridgeConfig(stand=False))
+    bridge.apply_command(pd_cmd(robot.DEFAULT_JOINT_POS_RAD))
+    for _ in range(800):
+        bridge.step()
+    state, truth = bridge.robot_state(), bridge.truth()
+    assert state.foot_contact.tolist() == [1, 1, 1, 1]
+    total_weight_n = bridge.model.body_mass.sum() * 9.81
+    assert state.foot_force_n.sum() == pytest.approx(total_weight_n, rel=0.05)
+    site = [bridge.data.site(n).xpos[2] for n in robot.CORNER_SITE_NAMES]
+    np.testing.assert_allclose(truth.corner_heights_m, site, atol=1e-9)  # flat ground: heights are z
+    assert truth.base_height_m == pytest.approx(bridge.data.qpos[2])
+    assert mujoco.mj_name2id(bridge.model, mujoco.mjtObj.mjOBJ_EQUALITY, "stand") == -1
+
+
+def test_bridge_process_damps_without_a_command(port, tmp_path):
+    """The real `go1-stl bridge` over Zenoh: no command -> damping; commands -> PD; commands stop
+    (node gone) -> damping again after the command timeout."""
+    out = tmp_path / "bridge.out"
+    proc = start_cli("bridge", "--port", str(port), "--duration", "60", output=out)
+    session = None
+    try:
+        wait_for_line(proc, out, "bridge: serving")
+        session = open_session(port, listen=False)
+        states = Receiver(session, "go1/go1/state", RobotState, capacity=256)
+        commands = Sender(session, "go1/go1/cmd", block=True)
+
+        def collect(seconds: float) -> list[RobotState]:
+            got, end = [], time.monotonic() + seconds
+            while time.monotonic() < end:
+                got += [r.msg for r in states.poll()[0]]
+                time.sleep(0.01)
+            return got
+
+        collect(0.3)
+        idle = collect(0.3)
+        assert len(idle) > 50
+        assert all(s.motor_mode == CommandMode.DAMPING and s.flags & StateFlag.COMMAND_STALE for s in idle)
+        np.testing.assert_allclose(idle[-1].tau_est_nm, -2.0 * idle[-1].dq_rad_s, atol=1e-9)
+        for _ in range(25):
+            commands.send(pd_cmd(robot.DEFAULT_JOINT_POS_RAD))
+            time.sleep(0.02)
+        driven = collect(0.05)
+        assert driven and all(s.motor_mode == CommandMode.PD for s in driven[-5:])
+        assert not driven[-1].flags & StateFlag.ON_STAND
+        after = collect(0.4)  # > the 0.1 s command timeout
+        assert after[-1].motor_mode == CommandMode.DAMPING and after[-1].flags & StateFlag.COMMAND_STALE
+    finally:
+        if session is not None:
+            session.close()
+        assert stop(proc) == 0
+    assert "real-time factor" in out.read_text()

@@ -1,0 +1,135 @@
+"""Binary messages: every type round-trips, malformed payloads are rejected and counted."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import pytest
+
+from deploy.messages import (
+    HEADER_DTYPE,
+    MESSAGE_TYPES,
+    PROTOCOL_VERSION,
+    CommandMode,
+    JointCommand,
+    MessageError,
+    RobotState,
+    Telemetry,
+    decode_any,
+    describe_layout,
+)
+from deploy.transport import Receiver, open_session
+from go1_stl.observation import ACTION_DIM, POLICY_OBS_DIM
+
+
+def random_message(cls, rng: np.random.Generator):
+    """A message of `cls` with every field set to a random (valid) value."""
+    values = {"seq": int(rng.integers(1, 2**32)), "stamp_ns": int(rng.integers(1, 2**63))}
+    for name, *spec in cls.FIELDS:
+        dtype = np.dtype(spec[0])
+        shape = spec[1] if len(spec) > 1 else ()
+        if name in cls.ENUMS:
+            values[name] = int(rng.choice([int(v) for v in cls.ENUMS[name]]))
+        elif dtype.kind == "f":
+            value = rng.standard_normal(shape).astype(dtype)
+            values[name] = value if shape else float(value)
+        else:
+            value = rng.integers(0, min(np.iinfo(dtype).max, 2**31), size=shape or None).astype(dtype)
+            values[name] = value if shape else int(value)
+    return cls(**values)
+
+
+@pytest.mark.parametrize("cls", list(MESSAGE_TYPES.values()), ids=lambda c: c.__name__)
+def test_round_trip(cls):
+    rng = np.random.default_rng(7)
+    msg = random_message(cls, rng)
+    payload = msg.encode()
+    assert len(payload) == cls.size == describe_layout(cls)["size_bytes"]
+    back = cls.decode(payload)
+    for f in dataclasses.fields(msg):
+        np.testing.assert_array_equal(getattr(back, f.name), getattr(msg, f.name), err_msg=f.name)
+    assert type(decode_any(payload)) is cls
+
+
+def test_layout_matches_the_policy_contract():
+    assert Telemetry.dtype["obs"].shape == (POLICY_OBS_DIM,)
+    assert Telemetry.dtype["action"].shape == (ACTION_DIM,)
+    layout = describe_layout(RobotState)
+    offsets = [f["offset"] for f in layout["fields"]]
+    assert offsets == sorted(offsets) and layout["fields"][0]["name"] == "version"
+
+
+class TestRejects:
+    def payload(self) -> bytearray:
+        return bytearray(random_message(JointCommand, np.random.default_rng(1)).encode())
+
+    def test_short_and_long(self):
+        p = self.payload()
+        with pytest.raises(MessageError, match="bytes, expected"):
+            JointCommand.decode(bytes(p[:-1]))
+        with pytest.raises(MessageError, match="bytes, expected"):
+            JointCommand.decode(bytes(p) + b"\0")
+        with pytest.raises(MessageError, match="shorter than"):
+            decode_any(b"\1\0")
+
+    def test_wrong_version_and_type(self):
+        p = self.payload()
+        p[0:2] = (PROTOCOL_VERSION + 1).to_bytes(2, "little")
+        with pytest.raises(MessageError, match="protocol version 2"):
+            JointCommand.decode(bytes(p))
+        with pytest.raises(MessageError, match="message type 2, expected 1"):
+            RobotState.decode(bytes(self.payload()[: RobotState.size]))
+        p = self.payload()
+        p[2:4] = (99).to_bytes(2, "little")
+        with pytest.raises(MessageError, match="unknown message type 99"):
+            decode_any(bytes(p))
+
+    @pytest.mark.parametrize("field", ["q_des_rad", "kp_nm_rad", "tau_ff_nm"])
+    @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+    def test_not_finite(self, field, bad):
+        p = self.payload()
+        offset = JointCommand.dtype.fields[field][1] + 8 * 5
+        p[offset : offset + 8] = np.array([bad]).tobytes()
+        with pytest.raises(MessageError, match=f"field '{field}' is not finite"):
+            JointCommand.decode(bytes(p))
+
+    def test_bad_enum(self):
+        p = self.payload()
+        p[JointCommand.dtype.fields["mode"][1]] = 9
+        with pytest.raises(MessageError, match="'mode' = 9 is not a valid CommandMode"):
+            JointCommand.decode(bytes(p))
+
+
+def test_receiver_counts_rejections_over_zenoh(port):
+    """A real publisher sends good and malformed payloads; the receiver keeps the good ones in order
+    and counts the others."""
+    server = open_session(port, listen=True)
+    client = open_session(port, listen=False)
+    try:
+        receiver = Receiver(client, "go1/test/cmd", JointCommand, capacity=32)
+        publisher = server.declare_publisher("go1/test/cmd")
+        deadline = time.monotonic() + 5.0
+        while not server.info.peers_zid() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.2)  # the subscriber's declaration reaches the publisher's side
+        good = [JointCommand(seq=i, mode=CommandMode.PD).encode() for i in range(1, 4)]
+        nan = bytearray(good[0])
+        offset = JointCommand.dtype.fields["q_des_rad"][1]
+        nan[offset : offset + 8] = np.array([np.nan]).tobytes()
+        bad = [good[0][:-3], bytes(nan), b"\0" * HEADER_DTYPE.itemsize]
+        for payload in (good[0], bad[0], good[1], bad[1], bad[2], good[2]):
+            publisher.put(payload)
+        accepted, rejected = [], []
+        while len(accepted) + len(rejected) < 6 and time.monotonic() < deadline:
+            a, r = receiver.poll()
+            accepted += a
+            rejected += r
+            time.sleep(0.01)
+        assert [a.msg.seq for a in accepted] == [1, 2, 3]
+        assert receiver.rejected_count == 3 and len(rejected) == 3
+        assert "not finite" in rejected[1].reason
+    finally:
+        client.close()
+        server.close()

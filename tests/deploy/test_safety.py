@@ -1,0 +1,78 @@
+"""The node's safety state machine and command clamps (pure functions, no processes)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from deploy.messages import CommandFlag, CommandMode, NodeEvent, NodeMode
+from deploy.safety import DEFAULT_POSE, JOINT_LOWER, JOINT_UPPER, TORQUE_LIMIT, SafetyConfig, SafetyFSM, clamp_targets, pd_command, smoothstep
+from robots.go1 import constants as robot
+
+KP = np.array(robot.KP_NM_RAD)
+KD = np.array(robot.KD_NMS_RAD)
+S = 1_000_000_000
+
+
+def test_smoothstep():
+    assert smoothstep(-1.0) == 0.0 and smoothstep(0.5) == 0.5 and smoothstep(2.0) == 1.0
+
+
+class TestClamps:
+    def test_inside_limits_untouched(self):
+        q = DEFAULT_POSE.copy()
+        out, target_clamped, torque_clamped = clamp_targets(DEFAULT_POSE + 0.1, q, np.zeros(12), KP, KD)
+        np.testing.assert_allclose(out, DEFAULT_POSE + 0.1)
+        assert not target_clamped and not torque_clamped
+
+    def test_joint_range(self):
+        q_des = DEFAULT_POSE.copy()
+        q_des[2] = -3.5  # calf below its -2.818 rad stop
+        out, target_clamped, _ = clamp_targets(q_des, q_des.clip(JOINT_LOWER, JOINT_UPPER), np.zeros(12), KP, KD)
+        assert target_clamped and out[2] == JOINT_LOWER[2]
+
+    def test_torque_limit(self):
+        # hip: kp 40 * 1 rad = 40 N m > 23.7 N m; with dq = 2 rad/s the damping term adds -2 N m.
+        q = DEFAULT_POSE.copy()
+        q_des = q.copy()
+        q_des[0] = q[0] + 0.8
+        dq = np.zeros(12)
+        dq[0] = 2.0
+        out, _, torque_clamped = clamp_targets(q_des, q, dq, KP, KD)
+        tau = KP * (out - q) - KD * dq
+        assert torque_clamped
+        np.testing.assert_allclose(tau[0], TORQUE_LIMIT[0])  # 23.7 exactly at the limit
+        np.testing.assert_allclose(out[1:], q_des[1:])
+
+    def test_pd_command(self):
+        cmd, events = pd_command(DEFAULT_POSE, DEFAULT_POSE, np.zeros(12), KP, KD)
+        assert cmd.mode == CommandMode.PD and cmd.flags & CommandFlag.RELEASE_STAND and events == 0
+        np.testing.assert_array_equal(cmd.kp_nm_rad, KP)
+
+
+class TestStateMachine:
+    def test_time_driven_sequence(self):
+        cfg = SafetyConfig(passive_s=0.5, standup_s=1.0, standup_hold_s=0.5)
+        fsm = SafetyFSM(cfg, start_ns=0)
+        q0 = DEFAULT_POSE + 0.3
+        assert not fsm.advance(int(0.4 * S), q0) and fsm.mode == NodeMode.PASSIVE
+        assert fsm.advance(int(0.5 * S), q0) and fsm.mode == NodeMode.STAND_UP
+        np.testing.assert_allclose(fsm.standup_target(int(0.5 * S)), q0)
+        np.testing.assert_allclose(fsm.standup_target(int(1.0 * S)), 0.5 * (q0 + DEFAULT_POSE))
+        np.testing.assert_allclose(fsm.standup_target(int(1.6 * S)), DEFAULT_POSE)
+        assert not fsm.advance(int(1.9 * S), q0)
+        assert fsm.advance(int(2.0 * S), q0) and fsm.mode == NodeMode.POLICY
+
+    def test_stand_only_never_runs_the_policy(self):
+        fsm = SafetyFSM(SafetyConfig(run_policy=False), start_ns=0)
+        fsm.advance(S, DEFAULT_POSE)
+        fsm.advance(100 * S, DEFAULT_POSE)
+        assert fsm.mode == NodeMode.STAND_UP
+
+    def test_damping_latches(self):
+        fsm = SafetyFSM(SafetyConfig(), start_ns=0)
+        fsm.advance(S, DEFAULT_POSE)
+        assert fsm.trip(2 * S, NodeEvent.NONFINITE) and fsm.mode == NodeMode.DAMPING
+        assert not fsm.trip(3 * S, NodeEvent.E_STOP) and fsm.trip_events == NodeEvent.NONFINITE
+        assert not fsm.advance(100 * S, DEFAULT_POSE) and fsm.mode == NodeMode.DAMPING
+        cmd = fsm.damping_command()
+        assert cmd.mode == CommandMode.DAMPING and np.all(cmd.kd_nms_rad == SafetyConfig().damping_kd_nms_rad)
