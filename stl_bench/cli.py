@@ -64,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="stop (with a checkpoint) at the first episode end after this many minutes")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a config field, e.g. --set sac.batch_size=256 --set reward_learning.segment_steps=25")
+    run.add_argument("--torch-threads", type=int, default=1,
+                     help="CPU threads for torch (default 1: the networks' many small ops lose to thread hand-offs)")
     run.add_argument("--no-tensorboard", action="store_true", help="write JSONL logs only")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -125,6 +127,11 @@ def _run(args: argparse.Namespace) -> int:
     from stl_bench.envs.metaworld_compat import MetaworldUnavailable
     from stl_bench.trainer import Trainer
 
+    import torch
+
+    if args.torch_threads <= 0:
+        raise UserError(f"--torch-threads must be >= 1, got {args.torch_threads}")
+    torch.set_num_threads(args.torch_threads)
     cfg = _resolve_run_config(args)
     run_dir = args.run_dir or default_run_dir(args.out, cfg)
     _prepare_run_dir(run_dir, cfg, args.seeds, args.resume)

@@ -15,13 +15,22 @@ from stl_bench.tasks import RewardLearningConfig, task_spec
 
 @dataclass(frozen=True)
 class STLConfig:
-    """Self-learning settings passed to the STL-PbRL core (section 3.1 of the paper)."""
+    """Teacher details and self-learning settings passed to the STL-PbRL core (sections 2, 3.1)."""
 
-    fitness_reduction: str = "mean"  # F(tau) from f(s, a): "mean" or "sum" over the episode
     teacher_beta: float = -1.0  # rationality; <= 0: perfectly rational (B-Pref)
     teacher_gamma: float = 1.0  # myopic discount
-    teacher_skip: float = 0.0  # B-Pref eps_skip
-    teacher_equal: float = 0.0  # B-Pref eps_equal
+    teacher_skip_threshold: float = -1.0  # skip when both segment returns are below; < 0: never skip
+    teacher_equal_threshold: float = 0.0  # equal when returns differ by less; 0: never
+    recent_trajectories: int = 100  # queries are drawn from the last M episodes (B-Pref max_size)
+    fitness_reduction: str = "mean"  # F(tau) = mean_t f(s_t, a_t) ("sum" also possible)
+    delta_mode: str = "quantile"  # B_S gets trajectories with F >= delta: "quantile" of recent F, or "fixed"
+    delta: float = 0.0  # delta for delta_mode "fixed"
+    delta_quantile: float = 0.8  # q for delta_mode "quantile": the top 20% of recent trajectories
+    fitness_history: int = 100  # recent trajectories the quantile is taken over
+    segments_per_trajectory: int = -1  # segments each finished trajectory gives; -1: episode / segment
+    min_success_segments: int = 256  # B_S size that switches TL -> TL+SL
+    sl_batch_size: int = 128  # SL pairs per member per gradient step
+    sl_gradient_steps: int = -1  # gradient steps per SL update (every N_self); -1: reward_epochs
 
 
 @dataclass(frozen=True)

@@ -26,6 +26,8 @@ class RewardLearningConfig:
     reward_epochs: int = 10  # reward_update
     ensemble_size: int = 3  # ensemble_size
     reward_lr: float = 3e-4  # reward_lr
+    reward_hidden_dim: int = 256  # B-Pref's reward model: 3 hidden layers of 256, tanh output
+    reward_hidden_depth: int = 3
     selection: str = "disagreement"  # feed_type 1; the first round is uniform
     candidate_factor: int = 10  # large_batch
     self_learning_every_steps: int = 1000  # N_self (STL-PbRL)
@@ -101,7 +103,7 @@ def _build() -> dict[tuple[str, str], TaskSpec]:
             name=name,
             description=_DMC_DESCRIPTIONS[name],
             fitness=f"clip(v_x / {spec.target_speed_mps:g} m/s, 0, 1)",
-            success=f"forward speed >= {spec.target_speed_mps:g} m/s (per step)",
+            success=f"at least half of the episode's steps at forward speed >= {spec.target_speed_mps:g} m/s",
             default_feedback=_DMC_FEEDBACK[name],
             sac=_DMC_SAC[name],
             reward_learning=_DMC_REWARD_LEARNING[name],

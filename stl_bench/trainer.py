@@ -24,7 +24,7 @@ import torch
 
 from stl_bench.algorithms import AlgorithmSpec, algorithm_spec
 from stl_bench.config import RunConfig
-from stl_bench.envs.vec import VecTaskEnv
+from stl_bench.envs.vec import VecTaskEnv, episode_success
 from stl_bench.replay import ReplayBuffer
 from stl_bench.reward_learning import SeedRewardLearner
 from stl_bench.runlog import RunLogger
@@ -63,7 +63,7 @@ class EpisodeStats:
     num_seeds: int
     true_return: np.ndarray = field(init=False)
     fitness_sum: np.ndarray = field(init=False)
-    success: np.ndarray = field(init=False)
+    success_steps: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         self.reset()
@@ -71,7 +71,7 @@ class EpisodeStats:
     def reset(self) -> None:
         self.true_return = np.zeros(self.num_seeds)
         self.fitness_sum = np.zeros(self.num_seeds)
-        self.success = np.zeros(self.num_seeds, dtype=bool)
+        self.success_steps = np.zeros(self.num_seeds)
 
 
 class Trainer:
@@ -186,7 +186,7 @@ class Trainer:
         self.replay.add(obs, action, stored_reward, next_obs, torch.ones_like(true_reward))
         self._episode.true_return += result.reward
         self._episode.fitness_sum += result.fitness
-        self._episode.success |= result.success
+        self._episode.success_steps += result.success
         self._obs = result.obs
         self.step += 1
         if result.episode_done:
@@ -212,19 +212,20 @@ class Trainer:
     def _learn_reward(self, step: int) -> None:
         """Give each seed's reward learner its turn; relabel that seed's replay when its model changed."""
         for i, learner in enumerate(self.reward_learners):
-            if learner.maybe_update(step - self.reward_learning_start):
-                self.replay.relabel(i, learner.reward)
+            if learner.maybe_update(step):
+                self.replay.relabel(i, learner.relabel)
                 self._reward_updates += 1
 
     def _end_episode(self) -> None:
         self.episodes += 1
         steps = self.env.episode_steps
         sac_metrics = {f"sac_{k}": float(v.mean()) for k, v in self._last_metrics.items()}
+        success = episode_success(self._episode.success_steps, steps, self.cfg.suite)
         for i, seed in enumerate(self.seeds):
             values: dict[str, Any] = {
                 "episode": self.episodes,
                 "true_return": float(self._episode.true_return[i]),
-                "success": float(self._episode.success[i]),
+                "success": float(success[i]),
                 "fitness": float(self._episode.fitness_sum[i] / steps),
                 **sac_metrics,
             }
@@ -243,16 +244,17 @@ class Trainer:
         obs = self.eval_env.reset()
         true_return = np.zeros(self.eval_env.num_envs)
         fitness_sum = np.zeros(self.eval_env.num_envs)
-        success = np.zeros(self.eval_env.num_envs, dtype=bool)
+        success_steps = np.zeros(self.eval_env.num_envs)
         for _ in range(self.eval_env.episode_steps):
             obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(self.num_seeds, episodes, -1)
             action = self.agent.act(obs_t, sample=False).reshape(self.eval_env.num_envs, -1)
             result = self.eval_env.step(action.cpu().numpy())
             true_return += result.reward
             fitness_sum += result.fitness
-            success |= result.success
+            success_steps += result.success
             obs = result.obs
         steps = self.eval_env.episode_steps
+        success = episode_success(success_steps, steps, self.cfg.suite)
         self.last_eval = []
         for i, seed in enumerate(self.seeds):
             rows = slice(i * episodes, (i + 1) * episodes)

@@ -23,6 +23,8 @@ METAWORLD_VERSION = "3.1.1"
 _MOCAP_WELD_ROW = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 5.0])
 
 _applied = False
+ORIGINAL_RESET_MOCAP_WELDS = None
+"""Meta-world's own `reset_mocap_welds`, kept once the shim is applied (tests show it fails on MuJoCo 4)."""
 
 
 class MetaworldUnavailable(RuntimeError):
@@ -40,7 +42,7 @@ def _reset_mocap_welds(self) -> None:
 
 def apply() -> None:
     """Install the shim into Meta-world (idempotent); a no-op on MuJoCo 3, where rows hold 11 numbers."""
-    global _applied
+    global _applied, ORIGINAL_RESET_MOCAP_WELDS
     if _applied:
         return
     try:
@@ -62,5 +64,6 @@ def apply() -> None:
             f"metaworld {version} is installed; the compatibility shim is written and tested for "
             f"metaworld=={METAWORLD_VERSION}"
         )
+    ORIGINAL_RESET_MOCAP_WELDS = SawyerMocapBase.reset_mocap_welds
     SawyerMocapBase.reset_mocap_welds = _reset_mocap_welds
     _applied = True

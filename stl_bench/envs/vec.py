@@ -24,6 +24,14 @@ class VecStep:
     episode_done: bool  # the fixed-length episode ended at this step (all instances at once)
 
 
+def episode_success(success_steps: np.ndarray, episode_steps: int, suite: str) -> np.ndarray:
+    """Episode success from the count of successful steps: Meta-world, any step (B-Pref); DMControl,
+    at least half of the steps at or above the target speed."""
+    if suite == "metaworld":
+        return success_steps > 0
+    return success_steps >= episode_steps / 2
+
+
 def metaworld_fitness(success: np.ndarray, goal_distance_m: np.ndarray) -> np.ndarray:
     """f = 1[success] - |p_object - p_goal|_2 (metres): success dominates, distance ranks the rest."""
     return success.astype(np.float64) - goal_distance_m

@@ -1,0 +1,29 @@
+"""Tiny training runs shared by several test modules (each trained once per test session)."""
+
+from __future__ import annotations
+
+import functools
+import tempfile
+from pathlib import Path
+
+from stl_bench.cli import _prepare_run_dir
+from stl_bench.trainer import Trainer
+from tests.bench.conftest import tiny_config
+
+# One Meta-world task whose fitness varies between random-policy episodes (the ball starts at a
+# random place), so B_S and B_F both fill within 2000 steps; and one DMControl task.
+METAWORLD_TASK = "sweep-into"
+DMC_TASK = "walker"
+_ROOT = Path(tempfile.mkdtemp(prefix="stl_bench_tests_"))
+
+
+@functools.cache
+def trained(suite: str, task: str, algo: str, seeds: tuple[int, ...] = (0,)) -> Trainer:
+    """A finished 2000-step run (its run directory holds config.json, logs and a checkpoint)."""
+    cfg = tiny_config(suite, task, algo)
+    run_dir = _ROOT / f"{suite}-{task}" / f"{algo}-seeds{'-'.join(map(str, seeds))}"
+    _prepare_run_dir(run_dir, cfg, seeds, resume=False)
+    trainer = Trainer(cfg, seeds, run_dir, device="cpu", tensorboard=False)
+    trainer.train()
+    trainer.close()
+    return trainer
