@@ -73,7 +73,7 @@ def scanned_files() -> list[Path]:
 
 def test_nothing_but_loopback_anywhere():
     """Every IPv4 literal is 127.0.0.1, every Zenoh locator is tcp/127.0.0.1 (literal or the
-    LOOPBACK_HOST constant), no host names, and no default zenoh.Config()."""
+    LOOPBACK_HOST constant), no host names, and no default-constructed Zenoh config."""
     ipv4 = re.compile(r"(?<![\d.])\d{1,3}\.\d{1,3}\.\d{1,3}\.\d{1,3}(?![\d.])")
     locator = re.compile(r"\b(tcp|udp|tls|quic|ws|unixsock-stream)/([^\s\"'`:]*)")
     default_config = re.compile(r"zenoh\.Config\(\s*\)")
