@@ -9,6 +9,7 @@ from typing import Sequence
 
 # name -> module implementing `HELP`, `add_arguments(parser)` and `run(args) -> int`.
 SUBCOMMANDS: dict[str, str] = {
+    "train": "go1_stl.commands.train",
     "robot": "go1_stl.commands.robot",
     "bridge": "go1_stl.commands.bridge",
     "deploy": "go1_stl.commands.deploy",
@@ -22,9 +23,14 @@ class UserError(Exception):
 
 def _user_error_types() -> tuple[type[BaseException], ...]:
     from go1_stl.observation import LayoutMismatch
+    from go1_stl.targets import TargetError
+    from go1_stl.train.checkpoint import CheckpointError
+    from go1_stl.train.config import TrainConfigError
     from robots.go1.scenes import RobotModelError
+    from sim.config import EnvConfigError
 
-    return (UserError, RobotModelError, LayoutMismatch, FileNotFoundError)
+    return (UserError, RobotModelError, LayoutMismatch, TargetError, TrainConfigError, CheckpointError, EnvConfigError,
+            FileNotFoundError)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,90 @@
+"""`go1-stl train`: train a Go1 posture/locomotion policy with STL-PbRL."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import math
+from pathlib import Path
+
+HELP = "train a Go1 policy with STL-PbRL (PPO + learned preference reward) for a posture target"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from go1_stl.targets import PRESETS as TARGETS
+    from go1_stl.train.config import MODES, PRESETS
+
+    parser.add_argument("--target", default="slope30", help=f"posture target: {', '.join([*TARGETS, 'custom'])} (default: slope30)")
+    parser.add_argument("--height-m", type=float, default=None, help="target base height above the ground (m)")
+    parser.add_argument("--pitch-deg", type=float, default=None, help="target trunk pitch relative to the ground (deg, nose up > 0)")
+    parser.add_argument("--slope-deg", type=float, default=None, help="ground slope (deg, 0 to 30)")
+    parser.add_argument("--mode", default="stl", help=f"{', '.join(MODES)} (default: stl = teacher + self-learning)")
+    parser.add_argument("--preset", default="auto",
+                        help=f"{', '.join(PRESETS)}; auto = gpu with CUDA, else a small CPU run of a few minutes")
+    parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--device", default=None, help="cpu, cuda:0, ... (default: cuda:0 when available)")
+    parser.add_argument("--num-envs", type=int, default=None, help="parallel worlds")
+    parser.add_argument("--iterations", type=int, default=None, help="PPO iterations (on --resume: the new total)")
+    parser.add_argument("--feedback", type=int, default=None, help="teacher label budget (default 1000)")
+    parser.add_argument("--run-name", default=None, help="suffix of the run folder logs/<target>/<time>_<name>")
+    parser.add_argument("--log-root", default=None, help="where run folders go (default: logs)")
+    parser.add_argument("--resume", default=None, metavar="RUN_OR_CHECKPOINT",
+                        help="continue a run from its newest checkpoint (or the given model_<it>.pt)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override any config field, e.g. --set ppo.learning_rate=5e-4 --set env.sim.iterations=8")
+    parser.add_argument("--no-export", action="store_true", help="skip the ONNX export at the end")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar or tables")
+
+
+def overrides_from(args: argparse.Namespace) -> dict:
+    from go1_stl.cli import UserError
+
+    out = {}
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UserError(f"--set takes KEY=VALUE, got '{item}'")
+        out[key.strip()] = value.strip()
+    flags = {
+        "target": args.target, "height_m": args.height_m, "pitch_deg": args.pitch_deg, "slope_deg": args.slope_deg,
+        "mode": args.mode, "preset": args.preset, "seed": args.seed, "device": args.device, "num_envs": args.num_envs,
+        "iterations": args.iterations, "feedback.budget": args.feedback, "run_name": args.run_name,
+        "log_root": args.log_root,
+    }
+    out.update({k: v for k, v in flags.items() if v is not None})
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from go1_stl.cli import UserError
+    from go1_stl.train.config import TrainCfg, resolve_config
+    from go1_stl.train.trainer import Trainer, resume_config
+
+    if args.resume:
+        overrides = {k: v for k, v in (("iterations", args.iterations), ("device", args.device)) if v is not None}
+        cfg, state, run_dir = resume_config(Path(args.resume), overrides)
+        print(f"resuming {run_dir} at iteration {state['iteration']} of {cfg.iterations}")
+    else:
+        overrides = overrides_from(args)
+        cfg = resolve_config(TrainCfg(), overrides, torch.cuda.is_available())
+        state = None
+        stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        run_dir = Path(cfg.log_root) / cfg.target / (stamp + (f"_{cfg.run_name}" if cfg.run_name else ""))
+        if args.preset == "auto" and cfg.preset == "cpu":
+            print(f"no CUDA GPU found: running the small CPU preset ({cfg.num_envs} worlds, {cfg.iterations} "
+                  f"iterations, {cfg.feedback.budget} labels; a few minutes). On a GPU the same command trains "
+                  "the full preset (4096 worlds, 1500 iterations, 1000 labels).")
+    if cfg.device.startswith("cuda") and not torch.cuda.is_available():
+        raise UserError(f"device '{cfg.device}' is not available here: use --device cpu")
+    trainer = Trainer(cfg, run_dir, resume_state=state, verbose=not args.quiet)
+    print(f"run folder: {run_dir}")
+    clock = trainer.learn()
+    last = clock.history[-1] if clock.history else {}
+    print(f"done: {clock.iteration} iterations, {clock.env_steps} env steps in {clock.wall_s:.0f} s; "
+          f"corner error E {last.get('corner_error_cm', math.nan):.2f} cm, fall rate {last.get('fall_rate', math.nan):.2f}")
+    if not args.no_export:
+        out = trainer.export()
+        print(f"exported policy: {out}/policy.onnx (+ policy.json, policy.pt)")
+    return 0

@@ -1,0 +1,397 @@
+"""The STL-PbRL training loop: rsl-rl 5.5.1's PPO on the batched Go1 env, with the preference
+reward model in the reward (Appendix C of the paper). Reads top to bottom in `learn`:
+
+    for each iteration:
+        rollout (no grad): act -> env.step -> r += w_style * r̂ψ(s, a) -> stl.record -> ppo.process_env_step
+        ppo.compute_returns
+        stl.maybe_update(iteration)       # teacher round every K iterations, SL every N_self
+        ppo.update
+        curriculum, metrics, progress bar, TensorBoard, checkpoint
+
+Per-step bookkeeping stays on the device; the host reads metrics once per iteration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from go1_stl.targets import Target, resolve_target
+from go1_stl.train import task
+from go1_stl.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from go1_stl.train.config import TrainCfg, from_dict, to_dict
+from robots.go1 import constants as robot
+
+RM_MODES = ("stl", "pbrl", "sl")
+REACHED_CORNER_ERROR_M = 0.02
+"""E below which a run has 'reached' its target (time_to_2cm_s)."""
+
+
+def rsl_train_cfg(cfg: TrainCfg) -> dict[str, Any]:
+    """The dict rsl-rl's PPO.construct_algorithm reads (a fresh copy: rsl-rl pops keys)."""
+    return {
+        "num_steps_per_env": cfg.steps_per_env,
+        "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+        "algorithm": {"class_name": "PPO", **dataclasses.asdict(cfg.ppo)},
+        "actor": {
+            "class_name": "MLPModel",
+            "hidden_dims": list(cfg.policy.actor_hidden_dims),
+            "activation": cfg.policy.activation,
+            "obs_normalization": cfg.policy.obs_normalization,
+            "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": cfg.policy.init_noise_std},
+        },
+        "critic": {
+            "class_name": "MLPModel",
+            "hidden_dims": list(cfg.policy.critic_hidden_dims),
+            "activation": cfg.policy.activation,
+            "obs_normalization": cfg.policy.obs_normalization,
+        },
+        "multi_gpu": None,
+    }
+
+
+def stl_cfg(cfg: TrainCfg, max_episode_steps: int):
+    """The go1_stl.pbrl configuration of a run; schedule steps are PPO iterations."""
+    from go1_stl.pbrl import (
+        BufferCfg,
+        QueryCfg,
+        RewardModelCfg,
+        ScheduleCfg,
+        SelfLearningCfg,
+        STLPbRLCfg,
+        TeacherCfg,
+    )
+
+    fb = cfg.feedback
+    return STLPbRLCfg(
+        mode=cfg.mode,
+        reward_model=RewardModelCfg(
+            ensemble_size=fb.rm_ensemble_size, hidden_dims=tuple(fb.rm_hidden_dims), normalization="standardize"
+        ),
+        teacher=TeacherCfg(feedback_budget=fb.budget if cfg.mode != "sl" else 0, mistake_probability=fb.mistake_probability),
+        query=QueryCfg(scheme=fb.query_scheme, batch_size=fb.queries_per_round),
+        buffer=BufferCfg(segment_length=fb.segment_length, max_episode_steps=max_episode_steps),
+        self_learning=SelfLearningCfg(
+            fitness_reduction="mean",
+            delta_quantile=fb.sl_delta_quantile,
+            min_success_segments=fb.sl_min_success_segments,
+            batch_size=fb.sl_batch_size,
+            gradient_steps=fb.sl_gradient_steps,
+        ),
+        schedule=ScheduleCfg(
+            tl_interval_steps=fb.round_interval_iterations,
+            tl_start_step=fb.first_round_iteration,
+            sl_interval_steps=fb.sl_interval_iterations,
+        ),
+        seed=cfg.seed,
+    )
+
+
+@dataclass
+class RunClock:
+    """Progress that a resume continues from."""
+
+    iteration: int = 0
+    env_steps: int = 0
+    wall_s: float = 0.0
+    time_to_2cm_s: float | None = None
+    steps_to_2cm: int | None = None
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+class IterationStats:
+    """Device-side sums over one iteration's steps (no host sync until `read`)."""
+
+    def __init__(self, num_envs: int, device: torch.device, target_slope_rad: float) -> None:
+        self.device = device
+        self.target_slope_rad = target_slope_rad
+        self.episode_return = torch.zeros(num_envs, device=device)
+        self.sums = torch.zeros(12, device=device)
+        self.names = (
+            "steps", "corner_error_m", "target_steps", "target_corner_error_m", "height_error_m", "pitch_error_deg",
+            "roll_error_deg", "lin_vel_error_m_s", "episodes", "falls", "return_sum", "r_style",
+        )
+
+    def add(self, env, rewards: torch.Tensor, dones: torch.Tensor, r_style: torch.Tensor | None, target: Target) -> None:
+        g = env.projected_ground_normal
+        pitch_deg = torch.rad2deg(torch.asin(torch.clamp(-g[:, 0], -1.0, 1.0)))
+        roll_deg = torch.rad2deg(torch.atan2(g[:, 1], -g[:, 2]))
+        on_target = (env.slope_rad >= self.target_slope_rad - math.radians(0.5)).float()
+        err = env.corner_height_error_m
+        self.episode_return += rewards
+        done = dones.bool()
+        fell = done & env.terminated
+        vel_err = torch.linalg.vector_norm(env.commands[:, :2] - env.base_lin_vel_b[:, :2], dim=1)
+        n = float(env.num_envs)
+        self.sums += torch.stack([
+            torch.tensor(n, device=self.device),
+            err.sum(),
+            on_target.sum(),
+            (err * on_target).sum(),
+            (env.base_height_m - target.height_m).abs().sum(),
+            (pitch_deg - target.pitch_deg).abs().sum(),
+            roll_deg.abs().sum(),
+            vel_err.sum(),
+            done.float().sum(),
+            fell.float().sum(),
+            (self.episode_return * done).sum(),
+            r_style.sum() if r_style is not None else torch.zeros((), device=self.device),
+        ])
+        self.episode_return *= ~done
+
+    def read(self) -> dict[str, float]:
+        s = dict(zip(self.names, self.sums.tolist()))
+        self.sums.zero_()
+        steps = max(s["steps"], 1.0)
+        episodes = s["episodes"]
+        return {
+            "corner_error_cm": 100.0 * s["corner_error_m"] / steps,
+            "target_corner_error_cm": 100.0 * s["target_corner_error_m"] / s["target_steps"] if s["target_steps"] else math.nan,
+            "height_error_cm": 100.0 * s["height_error_m"] / steps,
+            "pitch_error_deg": s["pitch_error_deg"] / steps,
+            "roll_error_deg": s["roll_error_deg"] / steps,
+            "lin_vel_error_m_s": s["lin_vel_error_m_s"] / steps,
+            "episodes": episodes,
+            "fall_rate": s["falls"] / episodes if episodes else math.nan,
+            "episode_return": s["return_sum"] / episodes if episodes else math.nan,
+            "r_style_mean": s["r_style"] / steps,
+        }
+
+
+class Trainer:
+    """One training run: env, PPO, (reward model), run folder. `learn()` runs it."""
+
+    def __init__(self, cfg: TrainCfg, run_dir: Path, resume_state: dict | None = None, verbose: bool = True) -> None:
+        from rsl_rl.algorithms import PPO
+        from torch.utils.tensorboard import SummaryWriter
+
+        from sim import Go1Env, Go1EnvCfg, apply_overrides
+
+        self.cfg = cfg
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.verbose = verbose
+        self.target = resolve_target(cfg.target, cfg.height_m, cfg.pitch_deg, cfg.slope_deg)
+        torch.manual_seed(cfg.seed)
+        self.device = torch.device(cfg.device)
+
+        env_cfg = apply_overrides(Go1EnvCfg(), task.env_overrides(cfg, self.target))
+        self.env = Go1Env(env_cfg, verbose=verbose)
+        self.env_cfg = env_cfg
+        obs = self.env.get_observations()
+        self.alg = PPO.construct_algorithm(obs, self.env, rsl_train_cfg(cfg), str(self.device))
+
+        self.stl = None
+        if cfg.mode in RM_MODES:
+            from go1_stl.pbrl import STLPbRL
+
+            self.stl = STLPbRL(stl_cfg(cfg, self.env.max_episode_length), task.rm_input_dim(cfg), cfg.num_envs, self.device)
+        self.default_joint_pos = torch.tensor(robot.DEFAULT_JOINT_POS_RAD, device=self.device)
+        self.stats = IterationStats(cfg.num_envs, self.device, math.radians(self.target.slope_deg))
+        self.clock = RunClock()
+        if resume_state is not None:
+            self._restore(resume_state)
+        self.writer = SummaryWriter(log_dir=str(self.run_dir), flush_secs=10)
+        (self.run_dir / "config.json").write_text(json.dumps({
+            "train": to_dict(cfg),
+            "target": self.target.as_dict(),
+            "env": dataclasses.asdict(env_cfg),
+        }, indent=2, default=str))
+
+    # ------------------------------------------------------------------ loop
+    def learn(self) -> RunClock:
+        from tqdm import tqdm
+
+        cfg, env, alg = self.cfg, self.env, self.alg
+        obs = env.get_observations()
+        alg.train_mode()
+        start_it, end_it = self.clock.iteration, cfg.iterations
+        if start_it >= end_it:
+            return self.clock
+        bar = tqdm(total=end_it, initial=start_it, desc=f"{self.target.name}/{cfg.mode}", unit="it",
+                   disable=not self.verbose, dynamic_ncols=True)
+        t_run = time.monotonic() - self.clock.wall_s
+        it = start_it
+        try:
+            for it in range(start_it, end_it):
+                t0 = time.monotonic()
+                with torch.no_grad():
+                    for _ in range(cfg.steps_per_env):
+                        actions = alg.act(obs)
+                        obs, rewards, dones, extras = env.step(actions)
+                        r_style = self._style_reward(actions)
+                        if r_style is not None:
+                            rewards = rewards + cfg.reward.style_weight * r_style * env.step_dt
+                        alg.process_env_step(obs, rewards, dones, extras)
+                        self.stats.add(env, rewards, dones, r_style, self.target)
+                    alg.compute_returns(obs)
+                t_collect = time.monotonic() - t0
+                t1 = time.monotonic()
+                stl_metrics = self.stl.maybe_update(it) if self.stl is not None else {}
+                t_rm = time.monotonic() - t1
+                losses = alg.update()
+                t_learn = time.monotonic() - t1 - t_rm
+                self.clock.iteration = it + 1
+                self.clock.env_steps += cfg.steps_per_env * cfg.num_envs
+                self.clock.wall_s = time.monotonic() - t_run
+                row = self._log(it, extras, losses, stl_metrics, t_collect, t_rm, t_learn)
+                bar.set_postfix_str(self._postfix(row), refresh=False)
+                bar.update(1)
+                if (it + 1) % cfg.save_interval == 0 or it + 1 == end_it:
+                    self.save()
+        except KeyboardInterrupt:
+            bar.close()
+            path = self.save()
+            print(f"interrupted at iteration {self.clock.iteration}: saved {path}; continue with "
+                  f"`go1-stl train --resume {self.run_dir}`")
+            raise
+        bar.close()
+        self.writer.flush()
+        return self.clock
+
+    def _style_reward(self, actions: torch.Tensor) -> torch.Tensor | None:
+        """r̂ψ(s, a) of this step (normalised), after recording the step for the teacher and SL."""
+        if self.stl is None:
+            return None
+        env = self.env
+        rm_in = task.rm_input(env, self.default_joint_pos, actions if self.cfg.feedback.rm_uses_action else None)
+        self.stl.record(rm_in, task.teacher_reward(env, self.cfg), task.fitness(env), env.reset_buf)
+        return self.stl.reward(rm_in)
+
+    # --------------------------------------------------------------- logging
+    def _log(self, it: int, extras: dict, losses: dict, stl_metrics: dict, t_collect: float, t_rm: float,
+             t_learn: float) -> dict[str, float]:
+        row = self.stats.read()
+        steps_per_iteration = self.cfg.steps_per_env * self.cfg.num_envs
+        iteration_s = t_collect + t_rm + t_learn
+        row.update({
+            "iteration": it,
+            "env_steps": self.clock.env_steps,
+            "wall_s": self.clock.wall_s,
+            "steps_per_s": steps_per_iteration / max(iteration_s, 1e-9),
+            "collect_s": t_collect,
+            "rm_update_s": t_rm,
+            "ppo_update_s": t_learn,
+            "max_slope_deg": float(self.env.max_slope_deg.mean()),
+            "action_std": float(self.alg.get_policy().output_std.mean()),
+        })
+        if self.stl is not None:
+            metrics = stl_metrics or self.stl.metrics()
+            row.update({f"stl/{k}": float(v) for k, v in metrics.items()})
+            row["phase"] = self.stl.phase
+        self._curriculum(row)
+        reached = row["target_corner_error_cm"] < 100.0 * REACHED_CORNER_ERROR_M
+        if reached and self.clock.time_to_2cm_s is None:
+            self.clock.time_to_2cm_s = self.clock.wall_s
+            self.clock.steps_to_2cm = self.clock.env_steps
+        w = self.writer
+        for key in ("corner_error_cm", "target_corner_error_cm", "height_error_cm", "pitch_error_deg", "roll_error_deg",
+                    "lin_vel_error_m_s", "fall_rate", "episode_return", "r_style_mean"):
+            if not math.isnan(row[key]):
+                w.add_scalar(f"Posture/{key}" if "error" in key else f"Train/{key}", row[key], it)
+        for key in ("steps_per_s", "collect_s", "rm_update_s", "ppo_update_s"):
+            w.add_scalar(f"Perf/{key}", row[key], it)
+        w.add_scalar("Curriculum/max_slope_deg", row["max_slope_deg"], it)
+        w.add_scalar("Policy/action_std", row["action_std"], it)
+        for key, value in losses.items():
+            w.add_scalar(f"Loss/{key}", value, it)
+        for key, value in extras.get("log", {}).items():
+            w.add_scalar(key if "/" in key else f"Env/{key}", float(value), it)
+        for key, value in row.items():
+            if key.startswith("stl/") and isinstance(value, float) and not math.isnan(value):
+                w.add_scalar(f"STL/{key[4:]}", value, it)
+        record = {k: v for k, v in row.items() if isinstance(v, (int, float, str))}
+        self.clock.history.append(record)
+        with open(self.run_dir / "metrics.jsonl", "a") as f:
+            f.write(json.dumps(record) + "\n")
+        return row
+
+    def _postfix(self, row: dict[str, float]) -> str:
+        parts = [
+            f"{row['steps_per_s'] / 1e3:.0f}k st/s",
+            f"R {row['episode_return']:.2f}" if not math.isnan(row["episode_return"]) else "R -",
+            f"E {row['corner_error_cm']:.1f}cm",
+            f"dh {row['height_error_cm']:.1f}cm",
+            f"pitch {row['pitch_error_deg']:.1f}°",
+            f"slope {row['max_slope_deg']:.0f}°",
+        ]
+        if self.stl is not None:
+            parts.append(f"fb {int(row['stl/feedback_used'])}/{int(row['stl/feedback_budget'])}")
+            parts.append(self.stl.phase)
+        return " ".join(parts)
+
+    def _curriculum(self, row: dict[str, float]) -> None:
+        """Raise every world's maximum slope while episodes survive (fall rate below 1 - survive_fraction)."""
+        c = self.cfg.curriculum
+        if not (c.enabled and self.target.slope_deg > 0.0) or math.isnan(row["fall_rate"]):
+            return
+        if 1.0 - row["fall_rate"] >= c.survive_fraction:
+            self.env.raise_max_slope(c.step_deg)
+
+    # ------------------------------------------------------------ checkpoints
+    def save(self) -> Path:
+        path = self.run_dir / f"model_{self.clock.iteration}.pt"
+        state = {
+            "iteration": self.clock.iteration,
+            "clock": dataclasses.asdict(self.clock),
+            "config": to_dict(self.cfg),
+            "target": self.target.as_dict(),
+            "ppo": self.alg.save(),
+            "stl": self.stl.state_dict(include_recent_steps=False) if self.stl is not None else None,
+            "max_slope_deg": self.env.max_slope_deg.cpu(),
+            "torch_rng": torch.get_rng_state(),
+        }
+        save_checkpoint(path, state)
+        return path
+
+    def _restore(self, state: dict) -> None:
+        try:
+            self.alg.load(state["ppo"], None, strict=True)
+            if self.stl is not None:
+                self.stl.load_state_dict(state["stl"])
+        except (KeyError, RuntimeError, ValueError) as err:
+            raise CheckpointError(f"checkpoint {state.get('path')} does not fit this run's model: "
+                                  f"{str(err).splitlines()[0]}") from None
+        self.env.set_max_slope(state["max_slope_deg"].to(self.device))
+        clock = state["clock"]
+        self.clock = RunClock(**clock)
+        torch.set_rng_state(state["torch_rng"])
+
+    def export(self) -> Path:
+        """Export the current policy to `<run>/export/` (ONNX, TorchScript, sidecar)."""
+        from go1_stl.export import export_policy
+
+        out = self.run_dir / "export"
+        export_policy(self.alg.get_policy(), out, target=self.target.as_dict(), run_info=run_info(self))
+        return out
+
+
+def run_info(trainer: Trainer) -> dict[str, Any]:
+    return {
+        "run_dir": str(trainer.run_dir),
+        "mode": trainer.cfg.mode,
+        "seed": trainer.cfg.seed,
+        "iteration": trainer.clock.iteration,
+        "env_steps": trainer.clock.env_steps,
+        "wall_s": trainer.clock.wall_s,
+    }
+
+
+def resume_config(resume: Path, overrides: dict[str, Any]) -> tuple[TrainCfg, dict, Path]:
+    """The config, checkpoint state and run folder to continue from. Only `iterations`, `device` and
+    `save_interval` may change on resume; anything else would not continue the same run."""
+    state = load_checkpoint(resume)
+    cfg = from_dict(state["config"])
+    allowed = {"iterations", "device", "save_interval"}
+    for key, value in overrides.items():
+        if key not in allowed:
+            raise CheckpointError(f"'{key}' cannot change on --resume (only {', '.join(sorted(allowed))} can)")
+        setattr(cfg, key, type(getattr(cfg, key))(value))
+    return cfg, state, Path(state["path"]).parent
