@@ -10,6 +10,8 @@ from typing import Sequence
 # name -> module implementing `HELP`, `add_arguments(parser)` and `run(args) -> int`.
 SUBCOMMANDS: dict[str, str] = {
     "train": "go1_stl.commands.train",
+    "export": "go1_stl.commands.export",
+    "eval": "go1_stl.commands.eval",
     "robot": "go1_stl.commands.robot",
     "bridge": "go1_stl.commands.bridge",
     "deploy": "go1_stl.commands.deploy",

@@ -395,3 +395,22 @@ def resume_config(resume: Path, overrides: dict[str, Any]) -> tuple[TrainCfg, di
             raise CheckpointError(f"'{key}' cannot change on --resume (only {', '.join(sorted(allowed))} can)")
         setattr(cfg, key, type(getattr(cfg, key))(value))
     return cfg, state, Path(state["path"]).parent
+
+
+def actor_from_checkpoint(state: dict):
+    """The trained actor (rsl-rl MLPModel with its observation normaliser) of a checkpoint, on the
+    CPU, without building an environment."""
+    from rsl_rl.utils import resolve_class
+    from tensordict import TensorDict
+
+    from go1_stl.observation import ACTION_DIM, POLICY_OBS_DIM
+
+    cfg = from_dict(state["config"])
+    actor_class, actor_cfg = resolve_class(rsl_train_cfg(cfg)["actor"])
+    obs = TensorDict({"policy": torch.zeros(1, POLICY_OBS_DIM)}, batch_size=[1])
+    actor = actor_class(obs, {"actor": ["policy"]}, "actor", ACTION_DIM, **actor_cfg)
+    try:
+        actor.load_state_dict(state["ppo"]["actor_state_dict"])
+    except (KeyError, RuntimeError) as err:
+        raise CheckpointError(f"checkpoint {state.get('path')} holds no matching actor: {str(err).splitlines()[0]}") from None
+    return actor.eval()

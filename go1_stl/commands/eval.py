@@ -1,0 +1,65 @@
+"""`go1-stl eval`: posture metrics of an exported policy (batched env, optionally C MuJoCo)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "evaluate a policy: corner error E, height/pitch/roll error, fall rate, velocity tracking; JSON + PNG"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("policy", metavar="RUN_OR_POLICY",
+                        help="an export folder / policy.json, or a run folder or checkpoint (exported first)")
+    parser.add_argument("--episodes", type=int, default=64, help="episodes (parallel worlds) in the batched env")
+    parser.add_argument("--episode-length-s", type=float, default=20.0)
+    parser.add_argument("--device", default=None, help="cpu or cuda:N (default: cuda:0 when available)")
+    parser.add_argument("--randomize", action="store_true", help="training's domain randomisation and noise")
+    parser.add_argument("--mujoco", action="store_true", help="also one episode in C MuJoCo on the real ramp scene")
+    parser.add_argument("--out", default=None, help="output folder (default: next to the policy, eval/)")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def resolve_policy(path: Path) -> Path:
+    """An export folder for `path`: itself, <run>/export, or a fresh export of a checkpoint."""
+    from go1_stl.export import SIDECAR_FILE
+
+    if path.is_file() and path.suffix in (".json", ".onnx"):
+        return path.parent
+    if (path / SIDECAR_FILE).is_file():
+        return path
+    if path.is_dir() and (path / "export" / SIDECAR_FILE).is_file():
+        return path / "export"
+    from go1_stl.export import export_policy
+    from go1_stl.train.checkpoint import load_checkpoint
+    from go1_stl.train.trainer import actor_from_checkpoint
+
+    state = load_checkpoint(path)
+    out = Path(state["path"]).parent / "export"
+    export_policy(actor_from_checkpoint(state), out, target=state["target"],
+                  run_info={"checkpoint": str(state["path"]), "iteration": state["iteration"]})
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from go1_stl.cli import UserError
+    from go1_stl.evaluate import EvalCfg, evaluate
+
+    if args.episodes < 1 or args.episode_length_s <= 0:
+        raise UserError("--episodes must be >= 1 and --episode-length-s > 0")
+    device = args.device or ("cuda:0" if torch.cuda.is_available() else "cpu")
+    policy_dir = resolve_policy(Path(args.policy))
+    out = Path(args.out) if args.out else policy_dir.parent / "eval"
+    cfg = EvalCfg(episodes=args.episodes, episode_length_s=args.episode_length_s, device=device,
+                  randomize=args.randomize, mujoco=args.mujoco, seed=args.seed)
+    result = evaluate(policy_dir, out, cfg)
+    rows = [("batched env", result["batched_env"])] + ([("C MuJoCo ramp", result["c_mujoco"])] if "c_mujoco" in result else [])
+    print(f"{'':16s} {'E (cm)':>8s} {'dh (cm)':>8s} {'pitch':>7s} {'roll':>7s} {'v err':>7s} {'falls':>6s}")
+    for name, m in rows:
+        falls = m["fall_rate"] if "fall_rate" in m else float(m["fell"])
+        print(f"{name:16s} {m['corner_error_cm']:8.2f} {m['height_error_cm']:8.2f} {m['pitch_error_deg']:7.2f} "
+              f"{m['roll_error_deg']:7.2f} {m['lin_vel_error_m_s']:7.2f} {falls:6.2f}")
+    print(f"wrote {out / 'eval.json'} and {out / 'posture.png'}")
+    return 0

@@ -1,0 +1,29 @@
+"""`go1-stl export`: a run's policy as ONNX + TorchScript + the deploy sidecar."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+HELP = "export a trained policy (ONNX with normaliser, TorchScript, policy.json sidecar) for deploy"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run", metavar="RUN_OR_CHECKPOINT", help="a run folder (newest checkpoint) or a model_<it>.pt")
+    parser.add_argument("--out", default=None, help="output folder (default: <run>/export)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from go1_stl.export import export_policy
+    from go1_stl.train.checkpoint import load_checkpoint
+    from go1_stl.train.trainer import actor_from_checkpoint
+
+    state = load_checkpoint(Path(args.run))
+    actor = actor_from_checkpoint(state)
+    ckpt = Path(state["path"])
+    out = Path(args.out) if args.out else ckpt.parent / "export"
+    info = {"run_dir": str(ckpt.parent), "checkpoint": ckpt.name, "mode": state["config"]["mode"],
+            "seed": state["config"]["seed"], "iteration": state["iteration"], "env_steps": state["clock"]["env_steps"]}
+    paths = export_policy(actor, out, target=state["target"], run_info=info)
+    print(f"exported {ckpt} -> {paths.onnx}, {paths.torchscript}, {paths.sidecar}")
+    return 0

@@ -1,0 +1,213 @@
+"""Evaluation of an exported policy: posture metrics over N episodes in the batched env (TorchScript
+policy, nominal physics unless asked otherwise) and, optionally, one episode in C MuJoCo on the real
+inclined-plane scene (ONNX policy through onnxruntime, observation built by the deploy-side code) —
+an independent check of the tilted-gravity terrain used in training.
+
+Metrics (each a mean over the steps of every world's first episode, up to its end):
+corner_error_cm (E of Appendix C.1), height_error_cm, pitch_error_deg, roll_error_deg,
+lin_vel_error_m_s (commanded vs. measured planar velocity), fall_rate (first episodes that ended in
+a termination rather than the time limit).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from go1_stl.export import PolicySidecar, load_policy_sidecar
+
+
+@dataclass
+class EvalCfg:
+    episodes: int = 64
+    """Worlds in the batched env; each runs one episode."""
+    episode_length_s: float = 20.0
+    device: str = "cpu"
+    randomize: bool = False
+    """Domain randomisation and observation noise as in training (default: nominal physics)."""
+    mujoco: bool = False
+    """Also run one episode in C MuJoCo on the inclined-plane scene."""
+    command: tuple[float, float, float] = (0.5, 0.0, 0.0)
+    """Velocity command of the C MuJoCo episode (vx, vy, yaw rate)."""
+    plot_worlds: int = 4
+    seed: int = 0
+
+
+def evaluate(policy_path: Path, out_dir: Path, cfg: EvalCfg) -> dict[str, Any]:
+    """Run the evaluation and write `eval.json` and `posture.png` to `out_dir`."""
+    sidecar = load_policy_sidecar(policy_path)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    target = sidecar.data["target"]
+    result: dict[str, Any] = {"policy": str(sidecar.path), "target": target, "config": cfg.__dict__ | {"command": list(cfg.command)}}
+    batched, series = evaluate_batched(sidecar, cfg)
+    result["batched_env"] = batched
+    mujoco_series = None
+    if cfg.mujoco:
+        result["c_mujoco"], mujoco_series = evaluate_c_mujoco(sidecar, cfg)
+    (out_dir / "eval.json").write_text(json.dumps(result, indent=2))
+    plot_posture(series, mujoco_series, target, out_dir / "posture.png")
+    return result
+
+
+def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    import torch
+
+    from go1_stl.targets import Target
+    from sim import Go1Env, Go1EnvCfg, apply_overrides
+
+    target = Target(**sidecar.data["target"])
+    overrides: dict[str, Any] = {
+        "num_envs": cfg.episodes,
+        "device": cfg.device,
+        "seed": cfg.seed,
+        "episode_length_s": cfg.episode_length_s,
+        "target.height_m": target.height_m,
+        "target.pitch_rad": math.radians(target.pitch_deg),
+        "terrain.slope_deg_range": (target.slope_deg, target.slope_deg),
+        "terrain.curriculum": False,
+        "randomization.enabled": cfg.randomize,
+        "noise.enabled": cfg.randomize,
+    }
+    if not target.walk:
+        overrides.update({"commands.lin_vel_x_m_s": (0.0, 0.0), "commands.lin_vel_y_m_s": (0.0, 0.0),
+                          "commands.ang_vel_z_rad_s": (0.0, 0.0)})
+    env = Go1Env(apply_overrides(Go1EnvCfg(), overrides), verbose=False)
+    policy = torch.jit.load(str(sidecar.path.parent / sidecar.data["torchscript"]), map_location=env.device).eval()
+    n = env.num_envs
+    active = torch.ones(n, dtype=torch.bool, device=env.device)
+    fell = torch.zeros(n, dtype=torch.bool, device=env.device)
+    sums = torch.zeros(6, device=env.device)
+    plot_n = min(cfg.plot_worlds, n)
+    trace: list[torch.Tensor] = []
+    obs = env.get_observations()
+    with torch.no_grad():
+        for _ in range(env.max_episode_length):
+            obs, _, dones, _ = env.step(policy(obs["policy"]))
+            g = env.projected_ground_normal
+            pitch_deg = torch.rad2deg(torch.asin(torch.clamp(-g[:, 0], -1.0, 1.0)))
+            roll_deg = torch.rad2deg(torch.atan2(g[:, 1], -g[:, 2]))
+            a = active.float()
+            sums += torch.stack([
+                a.sum(),
+                (env.corner_height_error_m * a).sum(),
+                ((env.base_height_m - target.height_m).abs() * a).sum(),
+                ((pitch_deg - target.pitch_deg).abs() * a).sum(),
+                (roll_deg.abs() * a).sum(),
+                (torch.linalg.vector_norm(env.commands[:, :2] - env.base_lin_vel_b[:, :2], dim=1) * a).sum(),
+            ])
+            trace.append(torch.stack([env.base_height_m[:plot_n], pitch_deg[:plot_n],
+                                      env.corner_height_error_m[:plot_n], active[:plot_n].float()]))
+            fell |= active & dones.bool() & env.terminated
+            active &= ~dones.bool()
+    steps, err, dh, dp, dr, dv = sums.tolist()
+    steps = max(steps, 1.0)
+    metrics = {
+        "episodes": n,
+        "corner_error_cm": 100.0 * err / steps,
+        "height_error_cm": 100.0 * dh / steps,
+        "pitch_error_deg": dp / steps,
+        "roll_error_deg": dr / steps,
+        "lin_vel_error_m_s": dv / steps,
+        "fall_rate": float(fell.float().mean()),
+        "episode_length_s": cfg.episode_length_s,
+        "slope_deg": target.slope_deg,
+    }
+    stacked = torch.stack(trace).cpu().numpy()  # (T, 4, plot_n)
+    series = {
+        "time_s": np.arange(stacked.shape[0]) * env.step_dt,
+        "height_m": np.where(stacked[:, 3] > 0, stacked[:, 0], np.nan),
+        "pitch_deg": np.where(stacked[:, 3] > 0, stacked[:, 1], np.nan),
+        "corner_error_m": np.where(stacked[:, 3] > 0, stacked[:, 2], np.nan),
+    }
+    return metrics, series
+
+
+def evaluate_c_mujoco(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, float], dict[str, np.ndarray]]:
+    """One episode on the ramp scene (true inclined plane, vertical gravity) in C MuJoCo."""
+    import mujoco
+
+    from deploy.policy import OnnxPolicy
+    from deploy.posture import corner_error_m, corner_targets_m, posture_above_plane, quat_wxyz_to_rot
+    from go1_stl import observation as obs_layout
+    from robots.go1 import constants as robot
+    from robots.go1 import home_state, load_scene
+
+    target = sidecar.data["target"]
+    slope = float(target["slope_deg"])
+    model = load_scene("ramp" if slope > 0 else "flat", slope_deg=slope)
+    data = mujoco.MjData(model)
+    qpos, ctrl = home_state(slope)
+    data.qpos[:], data.ctrl[:] = qpos, ctrl
+    policy = OnnxPolicy(sidecar)
+    normal = np.array([-math.sin(math.radians(slope)), 0.0, math.cos(math.radians(slope))])
+    decimation = int(round(robot.CONTROL_DT_S / model.opt.timestep))
+    default = np.array(robot.DEFAULT_JOINT_POS_RAD)
+    scale = np.array(obs_layout.OBS_SCALE)
+    command = np.array(cfg.command, dtype=np.float64)
+    targets = corner_targets_m(target["height_m"], target["pitch_deg"])
+    last_action = np.zeros(robot.NUM_JOINTS)
+    rows = []
+    fell = False
+    for _ in range(int(cfg.episode_length_s / robot.CONTROL_DT_S)):
+        quat = data.qpos[3:7].copy()
+        obs = obs_layout.build_policy_obs(
+            np.concatenate, data.qvel[3:6], obs_layout.projected_gravity(quat, np.stack), command,
+            data.qpos[7:], data.qvel[6:], last_action, default, scale,
+        ).astype(np.float32)
+        last_action = np.clip(policy(obs).astype(np.float64), -obs_layout.ACTION_CLIP, obs_layout.ACTION_CLIP)
+        data.ctrl[:] = obs_layout.action_to_joint_targets(last_action, np.clip, default)
+        for _ in range(decimation):
+            mujoco.mj_step(model, data)
+        rot = quat_wxyz_to_rot(data.qpos[3:7])
+        posture = posture_above_plane(data.qpos[:3], rot, normal, 0.0)
+        vel_b = rot.T @ data.qvel[:3]
+        rows.append([posture.base_height_m, math.degrees(posture.pitch_rad), math.degrees(posture.roll_rad),
+                     corner_error_m(posture.corner_heights_m, targets), float(np.linalg.norm(vel_b[:2] - command[:2]))])
+        if posture.base_height_m < 0.08 or rot[:, 2] @ normal < 0.5:
+            fell = True
+            break
+    arr = np.array(rows)
+    metrics = {
+        "duration_s": len(rows) * robot.CONTROL_DT_S,
+        "fell": fell,
+        "corner_error_cm": 100.0 * float(arr[:, 3].mean()),
+        "height_error_cm": 100.0 * float(np.abs(arr[:, 0] - target["height_m"]).mean()),
+        "pitch_error_deg": float(np.abs(arr[:, 1] - target["pitch_deg"]).mean()),
+        "roll_error_deg": float(np.abs(arr[:, 2]).mean()),
+        "lin_vel_error_m_s": float(arr[:, 4].mean()),
+        "command": list(cfg.command),
+    }
+    series = {"time_s": np.arange(len(rows)) * robot.CONTROL_DT_S, "height_m": arr[:, 0], "pitch_deg": arr[:, 1],
+              "corner_error_m": arr[:, 3]}
+    return metrics, series
+
+
+def plot_posture(series: dict[str, np.ndarray], mujoco_series: dict[str, np.ndarray] | None, target: dict, path: Path) -> None:
+    """Base height, pitch and corner error over time (a few batched worlds, and C MuJoCo)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    panels = (("height_m", "base height (m)", target["height_m"]), ("pitch_deg", "pitch vs ground (deg)", target["pitch_deg"]),
+              ("corner_error_m", "corner error E (m)", 0.02))
+    for ax, (key, label, ref) in zip(axes, panels):
+        for w in range(series[key].shape[1]):
+            ax.plot(series["time_s"], series[key][:, w], lw=0.8, alpha=0.8, label=f"env world {w}")
+        if mujoco_series is not None:
+            ax.plot(mujoco_series["time_s"], mujoco_series[key], "k", lw=1.5, label="C MuJoCo ramp")
+        ax.axhline(ref, color="r", ls="--", lw=1, label="target" if key != "corner_error_m" else "2 cm")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle(f"posture, target {target['name']} ({target['height_m']} m, {target['slope_deg']}° slope)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
