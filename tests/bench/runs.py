@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -17,13 +18,24 @@ DMC_TASK = "walker"
 _ROOT = Path(tempfile.mkdtemp(prefix="stl_bench_tests_"))
 
 
+SNAPSHOT_STEP = 1000
+
+
+def snapshot_dir(trainer: Trainer) -> Path:
+    """A copy of the run directory as it was at SNAPSHOT_STEP (logs and checkpoint)."""
+    return trainer.run_dir.with_name(trainer.run_dir.name + f"-at{SNAPSHOT_STEP}")
+
+
 @functools.cache
 def trained(suite: str, task: str, algo: str, seeds: tuple[int, ...] = (0,)) -> Trainer:
-    """A finished 2000-step run (its run directory holds config.json, logs and a checkpoint)."""
+    """A finished 2000-step run (its run directory holds config.json, logs and a checkpoint), with a
+    copy of its directory taken at step 1000 (see `snapshot_dir`)."""
     cfg = tiny_config(suite, task, algo)
     run_dir = _ROOT / f"{suite}-{task}" / f"{algo}-seeds{'-'.join(map(str, seeds))}"
     _prepare_run_dir(run_dir, cfg, seeds, resume=False)
     trainer = Trainer(cfg, seeds, run_dir, device="cpu", tensorboard=False)
+    trainer.train(until_step=SNAPSHOT_STEP)
+    shutil.copytree(run_dir, snapshot_dir(trainer))
     trainer.train()
     trainer.close()
     return trainer
