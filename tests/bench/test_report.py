@@ -1,0 +1,51 @@
+"""`stl-bench report` from tiny runs: Markdown tables, curve PNGs, Welch's t-test."""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib.image
+import pytest
+
+from stl_bench.report import ReportError, build_report, load_run, welch_t_test
+from tests.bench.runs import DMC_TASK, METAWORLD_TASK, trained
+
+
+def test_report_builds_tables_and_curves(tmp_path):
+    runs = [trained("metaworld", METAWORLD_TASK, "sac").run_dir, trained("metaworld", METAWORLD_TASK, "pebble").run_dir,
+            trained("dmc", DMC_TASK, "sac").run_dir]  # fmt: skip
+    markdown = build_report(runs, tmp_path)
+    assert (tmp_path / "report.md").read_text().strip() == markdown.strip()
+    lines = markdown.splitlines()
+    header = next(line for line in lines if line.startswith("| task | "))
+    assert header == "| task | pebble | sac |"
+    row = next(line for line in lines if line.startswith(f"| {METAWORLD_TASK} |"))
+    sac_run = load_run(runs[0])
+    final = sac_run.values["success_rate"][0, -1]
+    assert f"{final:.2f} ± 0.00 (n=1, 2000 steps)" in row
+    assert any(line.startswith("## DMControl: fitness F") for line in lines)
+    for name in (f"curves-metaworld-{METAWORLD_TASK}.png", f"curves-dmc-{DMC_TASK}.png"):
+        image = matplotlib.image.imread(tmp_path / name)
+        assert image.shape[0] > 100 and image.shape[1] > 100
+        assert f"]({name})" in markdown
+
+
+def test_welch_t_test_by_hand():
+    a, b = [1.0, 2.0, 3.0, 4.0], [2.0, 4.0, 6.0, 8.0]
+    # mean 2.5 vs 5, variances 5/3 and 20/3: t = -2.5 / sqrt(5/12 + 20/12) = -2.5 / sqrt(25/12).
+    t, p = welch_t_test(a, b)
+    assert t == pytest.approx(-2.5 / math.sqrt(25 / 12))
+    # Welch-Satterthwaite dof: (25/12)^2 / ((5/12)^2/3 + (20/12)^2/3) = 3 * 625 / 425.
+    from scipy import stats
+
+    assert p == pytest.approx(2 * stats.t.sf(abs(t), 3 * 625 / 425))
+
+
+def test_welch_needs_two_seeds_and_known_methods(tmp_path):
+    runs = [trained("metaworld", METAWORLD_TASK, "sac").run_dir, trained("metaworld", METAWORLD_TASK, "pebble").run_dir]
+    with pytest.raises(ReportError, match=">= 2 seeds"):
+        build_report(runs, tmp_path, welch=("pebble", "sac"))
+    with pytest.raises(ReportError, match="no run labelled"):
+        build_report(runs, tmp_path, welch=("mrn", "sac"))
+    with pytest.raises(ReportError, match="not a run directory"):
+        build_report([tmp_path], tmp_path)
