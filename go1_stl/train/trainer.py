@@ -280,7 +280,7 @@ class Trainer:
             "rm_update_s": t_rm,
             "ppo_update_s": t_learn,
             "max_slope_deg": float(self.env.max_slope_deg.mean()),
-            "action_std": float(self.alg.get_policy().output_std.mean()),
+            "action_std": float(self.alg.get_policy().output_std.detach().mean()),
         })
         if self.stl is not None:
             metrics = stl_metrics or self.stl.metrics()

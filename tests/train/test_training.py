@@ -1,0 +1,130 @@
+"""Training end to end on the tiny preset: every mode trains, checkpoints, resumes and exports; the
+ONNX export equals the torch actor; eval writes its metrics; bad input gives one-line errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from go1_stl.train.checkpoint import CheckpointError, load_checkpoint
+from go1_stl.train.config import MODES, TrainCfg, TrainConfigError, resolve_config
+from go1_stl.train.trainer import Trainer, actor_from_checkpoint, resume_config
+
+
+def tiny_cfg(mode: str, **extra) -> TrainCfg:
+    return resolve_config(TrainCfg(), {"preset": "tiny", "mode": mode, "device": "cpu", **extra}, cuda_available=False)
+
+
+@pytest.fixture(scope="module")
+def stl_run(tmp_path_factory) -> Path:
+    run_dir = tmp_path_factory.mktemp("runs") / "stl"
+    trainer = Trainer(tiny_cfg("stl"), run_dir, verbose=False)
+    trainer.learn()
+    trainer.export()
+    return run_dir
+
+
+@pytest.mark.parametrize("mode", [m for m in MODES if m != "stl"])
+def test_each_mode_trains_and_checkpoints(mode, tmp_path):
+    trainer = Trainer(tiny_cfg(mode), tmp_path, verbose=False)
+    clock = trainer.learn()
+    assert clock.iteration == 2
+    state = load_checkpoint(tmp_path)
+    assert state["iteration"] == 2 and state["config"]["mode"] == mode
+    assert (state["stl"] is None) == (mode == "oracle")
+    rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 2 and all(np.isfinite(r["corner_error_cm"]) for r in rows)
+
+
+def test_stl_run_spends_feedback_and_resumes(stl_run):
+    state = load_checkpoint(stl_run)
+    stl_state = state["stl"]
+    assert stl_state["teacher"]["feedback_used"] == 8, "the tiny preset's whole budget is spent in 2 iterations"
+    cfg, state, run_dir = resume_config(stl_run, {"iterations": 3})
+    trainer = Trainer(cfg, run_dir, resume_state=state, verbose=False)
+    assert trainer.clock.iteration == 2
+    assert trainer.stl.teacher.feedback_used == 8
+    before = {k: v.clone() for k, v in trainer.alg.get_policy().state_dict().items()}
+    trainer.learn()
+    assert trainer.clock.iteration == 3
+    assert trainer.stl.teacher.feedback_used == 8, "the budget is global over the resumed run"
+    after = trainer.alg.get_policy().state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before), "PPO kept learning after the resume"
+    assert load_checkpoint(stl_run)["iteration"] == 3
+
+
+def test_onnx_export_matches_torch_actor(stl_run):
+    import onnxruntime as ort
+
+    state = load_checkpoint(stl_run / "model_2.pt")  # the export was made at iteration 2
+    actor = actor_from_checkpoint(state)
+    session = ort.InferenceSession(str(stl_run / "export" / "policy.onnx"), providers=["CPUExecutionProvider"])
+    obs = torch.randn(100, 45, generator=torch.Generator().manual_seed(0))
+    from tensordict import TensorDict
+
+    with torch.no_grad():
+        expected = actor(TensorDict({"policy": obs}, batch_size=[100])).numpy()
+    got = np.concatenate([session.run(["actions"], {"obs": o[None].numpy()})[0] for o in obs])
+    assert np.abs(got - expected).max() <= 1e-5
+    sidecar = json.loads((stl_run / "export" / "policy.json").read_text())
+    assert sidecar["target"]["name"] == "slope30" and sidecar["run"]["mode"] == "stl"
+
+
+def test_cli_train_export_eval(tmp_path):
+    """The commands a user runs, in subprocesses: train (tiny), export, eval."""
+    env = {"PATH": "", **__import__("os").environ}
+    train = subprocess.run(
+        [sys.executable, "-m", "go1_stl.cli", "train", "--target", "height20", "--preset", "tiny", "--device", "cpu",
+         "--log-root", str(tmp_path), "--run-name", "cli", "--quiet", "--no-export"],
+        capture_output=True, text=True, env=env, timeout=600,
+    )
+    assert train.returncode == 0, train.stderr[-2000:]
+    run_dir = next((tmp_path / "height20").glob("*_cli"))
+    export = subprocess.run([sys.executable, "-m", "go1_stl.cli", "export", str(run_dir)], capture_output=True, text=True, timeout=300)
+    assert export.returncode == 0, export.stderr[-2000:]
+    evaluation = subprocess.run(
+        [sys.executable, "-m", "go1_stl.cli", "eval", str(run_dir), "--episodes", "2", "--episode-length-s", "0.5",
+         "--device", "cpu", "--mujoco"], capture_output=True, text=True, timeout=600,
+    )
+    assert evaluation.returncode == 0, evaluation.stderr[-2000:]
+    result = json.loads((run_dir / "eval" / "eval.json").read_text())
+    for section in ("batched_env", "c_mujoco"):
+        for key in ("corner_error_cm", "height_error_cm", "pitch_error_deg", "lin_vel_error_m_s"):
+            assert np.isfinite(result[section][key])
+    assert (run_dir / "eval" / "posture.png").stat().st_size > 10_000
+
+
+class TestBadInput:
+    @pytest.mark.parametrize(
+        "args, message",
+        [
+            (["--target", "moon"], "accepted targets are height20, slope30, custom"),
+            (["--mode", "magic"], "accepted modes are stl, pbrl, sl, oracle"),
+            (["--target", "custom", "--height-m", "0.6"], "out of the Go1's reach"),
+            (["--set", "ppo.learnin_rate=1"], "unknown config key 'ppo.learnin_rate'"),
+            (["--resume", "/nonexistent/run"], "checkpoint not found"),
+        ],
+    )
+    def test_one_line_errors(self, args, message):
+        proc = subprocess.run([sys.executable, "-m", "go1_stl.cli", "train", *args], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2, proc.stderr
+        assert message in proc.stderr and proc.stderr.strip().count("\n") == 0, proc.stderr
+
+    def test_corrupted_checkpoint(self, tmp_path):
+        bad = tmp_path / "model_5.pt"
+        bad.write_bytes(b"not a checkpoint")
+        with pytest.raises(CheckpointError, match="corrupted"):
+            load_checkpoint(tmp_path)
+
+    def test_incompatible_config_version(self, stl_run, tmp_path):
+        state = torch.load(sorted(stl_run.glob("model_*.pt"))[0], weights_only=False)
+        state["config"]["version"] = 99
+        torch.save(state, tmp_path / "model_1.pt")
+        with pytest.raises(TrainConfigError, match="incompatible"):
+            resume_config(tmp_path, {})
