@@ -51,6 +51,9 @@ _STATE_PERIOD_NS = int(round(1e9 / robot.PD_RATE_HZ))
 @dataclass
 class NodeConfig:
     port: int = DEFAULT_PORT
+    """The bridge's (motor side's) port, connected to."""
+    node_port: int | None = None
+    """Listen here for operators (high-level commands, telemetry); None: listen on nothing."""
     robot_id: str = DEFAULT_ROBOT_ID
     duration_s: float | None = None
     """Run this long after the first state, then damp and stop (None: until Ctrl-C)."""
@@ -105,7 +108,7 @@ class DeployNode:
         bridge process died)."""
         cfg = self.config
         scheduling = request_realtime(cfg.rt_priority)
-        session = open_session(cfg.port, listen=False)
+        session = open_session(listen=[cfg.node_port] if cfg.node_port else [], connect=[cfg.port])
         logger = None
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         try:

@@ -239,7 +239,7 @@ def republish(log: DeployLog, port: int, speed: float = 1.0, robot_id: str | Non
     Returns the number of messages sent."""
     from deploy.transport import Sender, open_session
 
-    session = open_session(port, listen=True)
+    session = open_session(listen=[port])
     sent = 0
     try:
         senders = {}

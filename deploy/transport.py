@@ -11,9 +11,11 @@ Key expressions (`<robot-id>` defaults to `go1`):
 | `go1/<robot-id>/telemetry` | Telemetry, 50 Hz | node -> anyone | DROP |
 | `go1/<robot-id>/truth` | SimTruth, 400 Hz (sim only) | bridge -> anyone | DROP |
 
-Sessions run in peer mode with multicast and gossip scouting off; the side that serves (the bridge,
-or replay's republisher) listens on `tcp/127.0.0.1:<port>`, the others connect to it and listen on
-nothing. The config is always built from JSON5 here: a default-constructed Zenoh config would join a
+Sessions run in peer mode with multicast and gossip scouting off, so peers do not discover or route
+for each other: whoever must be reached listens on its own loopback port and the others connect to
+it. The bridge listens on `tcp/127.0.0.1:<port>` (default 7447) and the node connects to it; the node
+listens on `<node-port>` (default port + 1) for operators (high-level commands, e-stop, telemetry);
+replay's republisher listens like a bridge. An operator tool connects to both ports. The config is always built from JSON5 here: a default-constructed Zenoh config would join a
 multicast scouting group.
 """
 
@@ -24,7 +26,7 @@ import re
 import socket
 import time
 from dataclasses import dataclass
-from typing import Generic, TypeVar
+from typing import Generic, Sequence, TypeVar
 
 from deploy.messages import Message, MessageError
 
@@ -81,14 +83,14 @@ def endpoint(port: int) -> str:
     return f"tcp/{LOOPBACK_HOST}:{check_port(port)}"
 
 
-def session_config(port: int, listen: bool) -> dict:
-    """The Zenoh session configuration (as a dict; serialised to JSON5 by `open_session`)."""
-    ep = endpoint(port)
+def session_config(listen: Sequence[int] = (), connect: Sequence[int] = ()) -> dict:
+    """The Zenoh session configuration (as a dict; serialised to JSON5 by `open_session`):
+    a peer listening on tcp/127.0.0.1:<p> for p in `listen`, connecting to each of `connect`."""
     return {
         "mode": "peer",
-        "listen": {"endpoints": [ep] if listen else [], "exit_on_failure": True},
+        "listen": {"endpoints": [endpoint(p) for p in listen], "exit_on_failure": True},
         "connect": {
-            "endpoints": [] if listen else [ep],
+            "endpoints": [endpoint(p) for p in connect],
             # A peer that is not there yet is retried in the background; callers time out on data.
             "retry": {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5},
         },
@@ -98,18 +100,19 @@ def session_config(port: int, listen: bool) -> dict:
     }
 
 
-def open_session(port: int, listen: bool):
-    """A peer session on `tcp/127.0.0.1:<port>`: listening (serving side) or connecting."""
+def open_session(listen: Sequence[int] = (), connect: Sequence[int] = ()):
+    """A peer session listening on and connecting to `tcp/127.0.0.1:<port>` endpoints only."""
     import zenoh
 
-    config = zenoh.Config.from_json5(json.dumps(session_config(port, listen)))
+    config = zenoh.Config.from_json5(json.dumps(session_config(listen, connect)))
     try:
         return zenoh.open(config)
     except zenoh.ZError as err:
         text = str(err)
         if "in use" in text:
-            raise TransportError(f"port {port} on {LOOPBACK_HOST} is already in use: choose another --port") from None
-        raise TransportError(f"cannot open a Zenoh session on {endpoint(port)}: {text.splitlines()[0][:200]}") from None
+            port = next((p for p in listen if f":{p}" in text), listen[0] if listen else "?")
+            raise TransportError(f"port {port} on {LOOPBACK_HOST} is already in use: choose another (--port / --node-port)") from None
+        raise TransportError(f"cannot open a Zenoh session on {LOOPBACK_HOST} ports {[*listen, *connect]}: {text.splitlines()[0][:200]}") from None
 
 
 def free_port() -> int:

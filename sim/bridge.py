@@ -264,7 +264,7 @@ def run_bridge(config: BridgeConfig, log=print) -> BridgeStats:
     bridge = SimBridge(config)
     keys = Keys(config.robot_id)
     scheduling = request_realtime(config.rt_priority)
-    session = open_session(config.port, listen=True)
+    session = open_session(listen=[config.port])
     signal.signal(signal.SIGTERM, _raise_interrupt)
     stats = BridgeStats(randomisation=bridge.randomisation)
     try:

@@ -11,7 +11,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("policy", metavar="POLICY", help="export folder, its policy.json or its policy.onnx")
     parser.add_argument("--dry-run", action="store_true", help="start the sim bridge too (separate process) and print a summary")
     parser.add_argument("--duration", type=float, default=None, help="seconds to run (required with --dry-run; default otherwise: until Ctrl-C)")
-    parser.add_argument("--port", type=int, default=None, help="Zenoh port on 127.0.0.1 (default: 7447; --dry-run: a free port)")
+    parser.add_argument("--port", type=int, default=None, help="the bridge's Zenoh port on 127.0.0.1 to connect to (default: 7447; --dry-run: a free port)")
+    parser.add_argument("--node-port", type=int, default=None, help="listen here for operators: high-level commands, e-stop, telemetry (default: PORT + 1; --dry-run: a free port; 0: none)")
     parser.add_argument("--robot-id", default="go1", help="robot id in the key expressions go1/<id>/... (default: go1)")
     parser.add_argument("--log", default=None, help="MCAP log path (default: logs/deploy/<time>.mcap)")
     parser.add_argument("--no-log", action="store_true", help="do not write an MCAP log")
@@ -57,9 +58,9 @@ def run(args: argparse.Namespace) -> int:
     from go1_stl.cli import UserError
     from go1_stl.export import PolicyFileError, load_policy_sidecar
 
-    for name in ("passive_s", "standup_s", "standup_hold_s", "connect_timeout_s"):
-        if not getattr(args, name) >= 0 or (name in ("standup_s", "connect_timeout_s") and getattr(args, name) == 0):
-            raise UserError(f"--{name.replace('_', '-')} must be a positive number of seconds, got {getattr(args, name)}")
+    for name, minimum in (("passive_s", 0.0), ("standup_hold_s", 0.0), ("standup_s", 1e-3), ("connect_timeout_s", 1e-3)):
+        if not getattr(args, name) >= minimum:
+            raise UserError(f"--{name.replace('_', '-')} must be at least {minimum:g} s, got {getattr(args, name)}")
     if args.dry_run and args.duration is None:
         raise UserError("--dry-run needs --duration SECONDS")
     if args.duration is not None and not args.duration > 0:
@@ -71,6 +72,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         sidecar = load_policy_sidecar(args.policy)
         port = check_port(args.port) if args.port is not None else (free_port() if args.dry_run else DEFAULT_PORT)
+        if args.node_port is None:
+            node_port = free_port() if args.dry_run else port + 1
+        else:
+            node_port = check_port(args.node_port) if args.node_port != 0 else None
         log_path = None
         if not args.no_log:
             log_path = Path(args.log) if args.log else Path("logs") / "deploy" / f"{time.strftime('%Y%m%d-%H%M%S')}.mcap"
@@ -78,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
 
         config = NodeConfig(
             port=port,
+            node_port=node_port,
             robot_id=args.robot_id,
             duration_s=args.duration,
             connect_timeout_s=args.connect_timeout_s,

@@ -106,7 +106,7 @@ def test_bridge_process_damps_without_a_command(port, tmp_path):
     session = None
     try:
         wait_for_line(proc, out, "bridge: serving")
-        session = open_session(port, listen=False)
+        session = open_session(connect=[port])
         states = Receiver(session, "go1/go1/state", RobotState, capacity=256)
         commands = Sender(session, "go1/go1/cmd", block=True)
 

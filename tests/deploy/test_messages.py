@@ -105,8 +105,8 @@ class TestRejects:
 def test_receiver_counts_rejections_over_zenoh(port):
     """A real publisher sends good and malformed payloads; the receiver keeps the good ones in order
     and counts the others."""
-    server = open_session(port, listen=True)
-    client = open_session(port, listen=False)
+    server = open_session(listen=[port])
+    client = open_session(connect=[port])
     try:
         receiver = Receiver(client, "go1/test/cmd", JointCommand, capacity=32)
         publisher = server.declare_publisher("go1/test/cmd")

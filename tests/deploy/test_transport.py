@@ -16,15 +16,14 @@ from tests.deploy.conftest import REPO_ROOT, cli, one_line_error
 LOOPBACK = "127.0.0.1"
 
 
-@pytest.mark.parametrize("listen", [True, False])
-def test_session_config_is_loopback_peer_without_scouting(listen):
-    config = session_config(7447, listen)
+@pytest.mark.parametrize("listen, connect", [([7447], []), ([7448], [7447]), ([], [7447, 7448])])
+def test_session_config_is_loopback_peer_without_scouting(listen, connect):
+    config = session_config(listen, connect)
     assert config["mode"] == "peer"
     assert config["scouting"]["multicast"]["enabled"] is False
     assert config["scouting"]["gossip"]["enabled"] is False
-    endpoints = config["listen"]["endpoints"] + config["connect"]["endpoints"]
-    assert endpoints == [f"tcp/{LOOPBACK}:7447"]
-    assert (config["listen"]["endpoints"] == endpoints) is listen
+    assert config["listen"]["endpoints"] == [f"tcp/{LOOPBACK}:{p}" for p in listen]
+    assert config["connect"]["endpoints"] == [f"tcp/{LOOPBACK}:{p}" for p in connect]
 
 
 def test_bad_port_and_robot_id():
@@ -36,10 +35,10 @@ def test_bad_port_and_robot_id():
 
 
 def test_port_in_use(port):
-    first = open_session(port, listen=True)
+    first = open_session(listen=[port])
     try:
         with pytest.raises(TransportError, match=f"port {port} on 127.0.0.1 is already in use"):
-            open_session(port, listen=True)
+            open_session(listen=[port])
     finally:
         first.close()
 
@@ -54,7 +53,7 @@ def test_bridge_cli_port_in_use(port):
 
 def test_node_without_bridge_gives_up(policy_dir, port):
     start = time.monotonic()
-    result = cli("deploy", str(policy_dir), "--port", str(port), "--connect-timeout-s", "1.5", "--no-log", timeout_s=60)
+    result = cli("deploy", str(policy_dir), "--port", str(port), "--node-port", "0", "--connect-timeout-s", "1.5", "--no-log", timeout_s=60)
     line = one_line_error(result)
     assert "no RobotState on 'go1/go1/state'" in line and "is the bridge running" in line
     assert time.monotonic() - start < 30

@@ -1,0 +1,144 @@
+"""A real dry run (bridge + node processes, Zenoh, MCAP) with an exported policy, then replay:
+timing, the log's topics and counts, replay's summary against the run's, plots, --verify,
+--republish, the viewer-decodable channels and the estimator against ground truth."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from deploy.messages import NodeEvent, NodeMode, SimTruth, Telemetry
+from deploy.replay import read_log
+from deploy.transport import Receiver, open_session, free_port
+from tests.deploy.conftest import RT_PRIORITY, cli, read_json, start_cli, stop, wait_for_line
+
+DURATION_S = 6.0
+STATE_HZ, TICK_HZ = 400.0, 50.0
+
+
+@pytest.fixture(scope="module")
+def run(policy_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("dry_run")
+    result = cli(
+        "deploy", str(policy_dir), "--dry-run", "--duration", f"{DURATION_S:g}",
+        "--log", str(out / "run.mcap"), "--summary-json", str(out / "summary.json"), "--rt-priority", RT_PRIORITY,
+        timeout_s=180,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:] + result.stdout[-3000:]
+    return {"dir": out, "stdout": result.stdout, "summary": read_json(out / "summary.json"), "log": read_log(out / "run.mcap")}
+
+
+def test_ticks_on_time(run):
+    s = run["summary"]
+    assert s["ticks"] >= DURATION_S * TICK_HZ
+    assert s["on_time_fraction"] >= 0.98, s
+    assert s["modes"]["passive"] > 0 and s["modes"]["stand_up"] > 0 and s["modes"]["policy"] > 100
+    assert s["damping_reason"] == "duration_reached"
+    assert s["inference_ms"]["p50"] > 0 and s["latency_ms"]["p50"] > 0
+    assert 0.9 < s["bridge_rtf"] < 1.1
+    assert s["bridge_stats"]["real_time_factor"] > 0.9
+    assert "ticks" in run["stdout"] and "deadline misses" in run["stdout"]
+
+
+def test_log_topics_and_counts(run):
+    log, s = run["log"], run["summary"]
+    assert log.complete
+    counts = {t: len(log.topic(t)) for t in log.topics}
+    ticks = s["ticks"]
+    for topic in ("go1/go1/telemetry", "go1/go1/cmd", "/posture", "/tf", "/joint_targets"):
+        assert counts[topic] == ticks, topic
+    assert counts["go1/go1/state"] == counts["/joint_states"]
+    span_s = ticks / TICK_HZ
+    assert counts["go1/go1/state"] == pytest.approx(span_s * STATE_HZ, rel=0.1)
+    assert counts["go1/go1/truth"] == pytest.approx(counts["go1/go1/state"], rel=0.1)
+    assert counts["go1/go1/highcmd"] == 0 and counts["/rejected"] == 0
+    events = [json.loads(m.data)["message"] for m in log.topic("/events")]
+    assert events[:3] == ["start: passive", "passive -> stand_up", "stand_up -> policy"]
+    assert events[-1].startswith("policy -> damping: duration_reached")
+    # log time = when the node had it, publish time = the sender's stamp
+    state = log.topic("go1/go1/state")[-1]
+    assert 0 <= state.log_ns - state.publish_ns < 50_000_000
+
+
+def test_replay_summary_matches_the_run(run, policy_dir):
+    out = run["dir"]
+    result = cli("replay", str(out / "run.mcap"), "--summary-json", str(out / "replay.json"), "--plots", str(out / "plots"), "--verify", str(policy_dir))
+    assert result.returncode == 0, result.stderr
+    replayed = read_json(out / "replay.json")
+    expected = {k: v for k, v in run["summary"].items() if k != "bridge_stats"}
+    assert replayed["summary"] == expected
+    rows = {r["topic"]: r for r in replayed["topics"]}
+    assert rows["go1/go1/telemetry"]["rate_hz"] == pytest.approx(TICK_HZ, rel=0.02)
+    assert rows["go1/go1/state"]["rate_hz"] == pytest.approx(STATE_HZ, rel=0.05)
+    assert replayed["verify"]["ticks"] == run["summary"]["modes"]["policy"]
+    assert replayed["verify"]["max_abs_action_diff"] <= 1e-6
+    for name in ("joint_tracking", "base_height_pitch", "corner_error"):
+        png = out / "plots" / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    assert "largest action difference" in result.stdout and "max gap ms" in result.stdout
+
+
+def test_viewer_channels_and_attachment(run, policy_dir):
+    with open(run["dir"] / "run.mcap", "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        schemas = {s.name: s.encoding for s in summary.schemas.values()}
+        channels = {c.topic: c for c in summary.channels.values()}
+        assert schemas["foxglove.JointStates"] == "jsonschema"
+        assert schemas["foxglove.FrameTransforms"] == "jsonschema" and schemas["foxglove.Log"] == "jsonschema"
+        assert summary.schemas[channels["/joint_states"].schema_id].name == "foxglove.JointStates"
+        assert channels["go1/go1/state"].message_encoding == "go1-stl-binary"
+        chunk_compression = {c.compression for c in summary.chunk_indexes}
+        assert chunk_compression == {"zstd"} and len(summary.chunk_indexes) > 5
+        attachments = list(reader.iter_attachments())
+    assert attachments[0].name == "policy.json"
+    assert attachments[0].data == (policy_dir / "policy.json").read_bytes()
+    joints = json.loads(run["log"].topic("/joint_states")[-1].data)
+    assert [j["name"] for j in joints["joints"]][:2] == ["FR_hip_joint", "FR_thigh_joint"]
+    assert set(joints["timestamp"]) == {"sec", "nsec"}
+    tf = json.loads(run["log"].topic("/tf")[-1].data)
+    assert {t["child_frame_id"] for t in tf["transforms"]} == {"trunk", "trunk_estimate"}
+
+
+def test_estimator_matches_truth_while_standing(run):
+    """Holding the default pose at the end of the stand-up phase, the estimator (Pinocchio + IMU,
+    in the node) is within 1 cm of the bridge's ground truth of the same physics step."""
+    log = run["log"]
+    truths = {t.seq: t for t in log.decoded("truth", SimTruth)}
+    telemetry = log.decoded("telemetry", Telemetry)
+    standing = [t for t in telemetry if t.mode == NodeMode.STAND_UP]
+    holding = standing[-int(0.4 * TICK_HZ) :]  # the hold phase, robot settled
+    assert len(holding) >= 15
+    for tel in holding:
+        truth = truths[tel.state_seq]
+        assert tel.contact_count == 4
+        assert abs(tel.est_base_height_m - truth.base_height_m) < 0.01
+        assert np.abs(np.asarray(tel.est_corner_heights_m) - truth.corner_heights_m).max() < 0.01
+    assert run["summary"]["posture"]["estimator_vs_truth_cm"]["height_max"] < 1.0
+
+
+def test_republish_at_recorded_timing(run, tmp_path):
+    port = free_port()
+    out = tmp_path / "republish.out"
+    proc = start_cli("replay", str(run["dir"] / "run.mcap"), "--republish", "--port", str(port), "--speed", "4", "--no-plots", output=out)
+    session = open_session(connect=[port])
+    try:
+        telemetry = Receiver(session, "go1/go1/telemetry", Telemetry, capacity=1024)
+        got, deadline = [], time.monotonic() + 60
+        while len(got) < run["summary"]["ticks"] and time.monotonic() < deadline and proc.poll() is None:
+            got += [(r.recv_ns, r.msg) for r in telemetry.poll()[0]]
+            time.sleep(0.005)
+        got += [(r.recv_ns, r.msg) for r in telemetry.poll()[0]]
+        assert proc.wait(timeout=30) == 0, out.read_text()
+    finally:
+        session.close()
+        stop(proc)
+    assert [m.tick for _, m in got] == [t.tick for t in run["log"].decoded("telemetry", Telemetry)]
+    recorded_s = (got[-1][1].stamp_ns - got[0][1].stamp_ns) * 1e-9
+    replayed_s = (got[-1][0] - got[0][0]) * 1e-9
+    assert replayed_s == pytest.approx(recorded_s / 4, rel=0.15)
+    assert "republished" in out.read_text()
