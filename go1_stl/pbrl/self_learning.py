@@ -1,0 +1,205 @@
+"""The self-learning module (section 3.1, Algorithm 1, Eq. 9).
+
+Finished trajectories are scored by their fitness F(τ) = Σ_t f(s_t, a_t) ("sum", Eq. 6) or its
+per-step mean ("mean"); those with F(τ) ≥ δ give segments to the advantageous store B_S, the others
+to the disadvantageous store B_F. δ is either
+- "fixed": cfg.delta, or
+- "quantile": the cfg.delta_quantile quantile of the F of the last cfg.fitness_history finished
+  trajectories, the ones just finished included (so about the top 1 − q of recent trajectories
+  count as advantageous, whatever the fitness scale).
+The SL update samples σ⁰ ~ B_S and σ¹ ~ B_F (each member its own batch) and minimises Eq. 9.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import torch
+
+from go1_stl.pbrl.buffers import SegmentStore, TrajectoryRing
+from go1_stl.pbrl.reward_model import RewardModel, preference_loss
+
+FITNESS_REDUCTIONS = ("sum", "mean")
+DELTA_MODES = ("fixed", "quantile")
+
+Gather = Callable[[torch.Tensor], torch.Tensor]
+"""Concatenates a tensor along dim 0 over all ranks (identity on one process)."""
+
+
+@dataclass(frozen=True)
+class SelfLearningCfg:
+    fitness_reduction: str = "sum"
+    """F(τ) from f: "sum" (Eq. 6) or "mean" (per step; use it when early termination would make a
+    short trajectory's sum of negative f look good)."""
+    delta_mode: str = "quantile"
+    """One of DELTA_MODES."""
+    delta: float = 0.0
+    """δ for delta_mode "fixed"."""
+    delta_quantile: float = 0.8
+    """q for delta_mode "quantile"."""
+    fitness_history: int = 1000
+    """Recent trajectories whose F the quantile is taken over."""
+    success_capacity: int = 5000
+    """Segments kept in B_S (FIFO)."""
+    failure_capacity: int = 5000
+    """Segments kept in B_F (FIFO)."""
+    segments_per_trajectory: int = 4
+    """Random H-step segments taken from each finished trajectory."""
+    min_success_segments: int = 256
+    """B_S must hold this many segments before SL starts (the TL → TL+SL switch)."""
+    batch_size: int = 128
+    """SL pairs per member per gradient step."""
+    gradient_steps: int = 1
+    """Gradient steps per SL update."""
+    harvest_interval_steps: int = 50
+    """Recorded steps between classifications of finished trajectories (done inside maybe_update)."""
+
+    def __post_init__(self) -> None:
+        if self.fitness_reduction not in FITNESS_REDUCTIONS:
+            raise ValueError(f"fitness_reduction must be one of {list(FITNESS_REDUCTIONS)}, got {self.fitness_reduction!r}")
+        if self.delta_mode not in DELTA_MODES:
+            raise ValueError(f"delta_mode must be one of {list(DELTA_MODES)}, got {self.delta_mode!r}")
+        if not 0.0 <= self.delta_quantile <= 1.0:
+            raise ValueError(f"delta_quantile must be in [0, 1], got {self.delta_quantile}")
+        for name in (
+            "fitness_history", "success_capacity", "failure_capacity", "segments_per_trajectory",
+            "min_success_segments", "batch_size", "gradient_steps", "harvest_interval_steps",
+        ):  # fmt: skip
+            value = getattr(self, name)
+            if int(value) != value or value <= 0:
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.min_success_segments > self.success_capacity:
+            raise ValueError(
+                f"min_success_segments ({self.min_success_segments}) must be <= success_capacity "
+                f"({self.success_capacity})"
+            )
+
+
+def trajectory_fitness(fitness_sum: torch.Tensor, length: torch.Tensor, reduction: str) -> torch.Tensor:
+    """F(τ) (K,) from Σf (K,) and trajectory lengths (K,)."""
+    if reduction == "sum":
+        return fitness_sum
+    if reduction == "mean":
+        return fitness_sum / length.clamp(min=1).to(fitness_sum.dtype)
+    raise ValueError(f"reduction must be one of {list(FITNESS_REDUCTIONS)}, got {reduction!r}")
+
+
+class SelfLearning:
+    """B_S / B_F, the δ rule, and the SL update of a RewardModel."""
+
+    def __init__(self, cfg: SelfLearningCfg, horizon: int, input_dim: int, device: torch.device, seed: int = 0) -> None:
+        self.cfg = cfg
+        self.horizon = horizon
+        self.success = SegmentStore(cfg.success_capacity, horizon, input_dim, device)
+        self.failure = SegmentStore(cfg.failure_capacity, horizon, input_dim, device)
+        self.generator = torch.Generator().manual_seed(seed)
+        self.recent_fitness = torch.zeros(cfg.fitness_history, device=device)
+        self.recent_count = 0
+        self.delta = float(cfg.delta) if cfg.delta_mode == "fixed" else float("nan")
+        """The δ of the last classification."""
+        self.harvested_until = 0
+        """Global step index up to which finished trajectories have been classified."""
+        self.counts = {"trajectories": 0, "success_trajectories": 0, "too_short_trajectories": 0}
+
+    @property
+    def ready(self) -> bool:
+        """B_S holds min_success_segments (the phase rule) and B_F is not empty."""
+        return len(self.success) >= self.cfg.min_success_segments and len(self.failure) > 0
+
+    def threshold(self, new_fitness: torch.Tensor) -> float:
+        """δ for classifying trajectories with fitness `new_fitness` (K,); records them in the history."""
+        window = self.cfg.fitness_history
+        kept = new_fitness[-window:]
+        slots = (self.recent_count + torch.arange(kept.numel(), device=kept.device)) % window
+        self.recent_fitness[slots] = kept.to(self.recent_fitness.dtype)
+        self.recent_count += kept.numel()
+        if self.cfg.delta_mode == "fixed":
+            return float(self.cfg.delta)
+        history = self.recent_fitness[: min(self.recent_count, window)]
+        return float(torch.quantile(history, self.cfg.delta_quantile))
+
+    def harvest(self, ring: TrajectoryRing) -> None:
+        """Classify the trajectories that finished since the last harvest into B_S / B_F."""
+        finished = ring.finished_trajectories(self.harvested_until)
+        self.harvested_until = ring.total_steps
+        if len(finished) == 0:
+            return
+        fitness = trajectory_fitness(finished.fitness_sum, finished.length, self.cfg.fitness_reduction)
+        self.delta = self.threshold(fitness)
+        segments, owner = ring.trajectory_segments(
+            finished, self.horizon, self.cfg.segments_per_trajectory, self.generator
+        )
+        segment_fitness = fitness[owner]
+        advantageous = segment_fitness >= self.delta
+        self.success.add(segments[advantageous], segment_fitness[advantageous])
+        self.failure.add(segments[~advantageous], segment_fitness[~advantageous])
+        usable = torch.unique(owner).numel()
+        self.counts["trajectories"] += len(finished)
+        self.counts["success_trajectories"] += int((fitness >= self.delta).sum())
+        self.counts["too_short_trajectories"] += len(finished) - usable
+
+    def update(self, model: RewardModel, gather: Gather | None = None) -> dict[str, float]:
+        """cfg.gradient_steps SL steps (Eq. 9). Returns sl_loss, sl_accuracy (fraction of the pairs the
+        members ranked σ⁰ ≻ σ¹ before each step) and sl_teacher_agreement (fraction with teacher return
+        of σ⁰ above σ¹: how much the fitness agrees with the teacher)."""
+        if len(self.success) == 0 or len(self.failure) == 0:
+            raise ValueError(
+                f"SL needs segments in both stores, B_S has {len(self.success)} and B_F {len(self.failure)}"
+            )
+        shape = (model.ensemble_size, self.cfg.batch_size)
+        totals = torch.zeros(3, device=self.success.inputs.device)  # loss, accuracy, agreement
+        for _ in range(self.cfg.gradient_steps):
+            index_s = self.success.random_index(shape, self.generator)
+            index_f = self.failure.random_index(shape, self.generator)
+            seg_s, seg_f = self.success.inputs[index_s], self.failure.inputs[index_f]  # (E, B, H, D)
+            teacher_s = self.success.teacher_reward[index_s].sum(dim=-1)
+            teacher_f = self.failure.teacher_reward[index_f].sum(dim=-1)
+            if gather is not None:
+                seg_s, seg_f, teacher_s, teacher_f = (
+                    gather(t.transpose(0, 1)).transpose(0, 1) for t in (seg_s, seg_f, teacher_s, teacher_f)
+                )
+            logits = model.preference_logits(seg_s, seg_f, per_member=True)
+            loss = preference_loss(logits, torch.zeros(logits.shape[:-1], device=logits.device), "mean")
+            model.step(loss)
+            totals += torch.stack([
+                loss.detach(),
+                (logits[..., 0] > logits[..., 1]).float().mean(),
+                (teacher_s > teacher_f).float().mean(),
+            ])  # fmt: skip
+        loss_mean, accuracy, agreement = (totals / self.cfg.gradient_steps).tolist()
+        return {"sl_loss": loss_mean, "sl_accuracy": accuracy, "sl_teacher_agreement": agreement}
+
+    def stats(self) -> dict[str, float]:
+        return {
+            "success_segments": float(len(self.success)),
+            "failure_segments": float(len(self.failure)),
+            "delta": self.delta,
+            **{f"sl_{name}": float(count) for name, count in self.counts.items()},
+        }
+
+    def state_dict(self) -> dict:
+        return {
+            "success": self.success.state_dict(),
+            "failure": self.failure.state_dict(),
+            "generator": self.generator.get_state(),
+            "recent_fitness": self.recent_fitness.clone(),
+            "recent_count": self.recent_count,
+            "delta": self.delta,
+            "harvested_until": self.harvested_until,
+            "counts": dict(self.counts),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        self.success.load_state_dict(state["success"])
+        self.failure.load_state_dict(state["failure"])
+        self.generator.set_state(state["generator"])
+        if state["recent_fitness"].shape != self.recent_fitness.shape:
+            raise ValueError(
+                f"checkpoint fitness_history {state['recent_fitness'].shape[0]} != configured {self.cfg.fitness_history}"
+            )
+        self.recent_fitness.copy_(state["recent_fitness"])
+        self.recent_count = int(state["recent_count"])
+        self.delta = float(state["delta"])
+        self.harvested_until = int(state["harvested_until"])
+        self.counts = dict(state["counts"])
