@@ -7,9 +7,9 @@
 | `stl-pebble` | learned r̂ψ (relabelled) | TL, then TL + SL, then SL    | k-NN state entropy        |
 | `sl-sac`     | learned r̂ψ (relabelled) | self-learning only (SL)      | no                        |
 
-`stl_mode` is the mode of `go1_stl.pbrl.STLPbRLCfg`. New methods (issue 8: SURF, MRN, RIME, QPA and
-their STL variants) add an entry here and, where they change the agent or the reward learning,
-a `Trainer` subclass registered in `stl_bench.trainer.TRAINERS`.
+`stl_mode` is the mode of `go1_stl.pbrl.STLPbRLCfg`. New methods (SURF, MRN, RIME, QPA and their STL
+variants) add an entry here and, where they change the agent or the reward learning, subclass
+`stl_bench.trainer.Trainer` (its `_update` and `_learn_reward` are the per-step seams).
 """
 
 from __future__ import annotations
