@@ -1,0 +1,148 @@
+"""The facade: phases switch TL -> TL+SL -> SL, the feedback budget holds, a checkpoint resumes
+identically, and CPU and CUDA runs agree."""
+
+from __future__ import annotations
+
+import io
+import logging
+
+import pytest
+import torch
+
+from go1_stl.pbrl import (
+    BufferCfg,
+    QueryCfg,
+    RewardModelCfg,
+    ScheduleCfg,
+    SelfLearningCfg,
+    STLPbRL,
+    STLPbRLCfg,
+    TeacherCfg,
+)
+from tests.pbrl.synthetic import INPUT_DIM, SyntheticTask, random_segments
+
+NUM_ENVS = 8
+
+
+def _cfg(**overrides) -> STLPbRLCfg:
+    base = dict(
+        reward_model=RewardModelCfg(hidden_dims=(32, 32), tl_epochs=5, normalization="scale"),
+        teacher=TeacherCfg(feedback_budget=200, mistake_probability=0.1),
+        query=QueryCfg(scheme="disagreement", batch_size=20, candidate_multiplier=4),
+        buffer=BufferCfg(segment_length=10, max_episode_steps=64),
+        self_learning=SelfLearningCfg(min_success_segments=10, segments_per_trajectory=2, harvest_interval_steps=10,
+                                      batch_size=32, gradient_steps=2),  # fmt: skip
+        schedule=ScheduleCfg(tl_interval_steps=30, sl_interval_steps=10),
+    )
+    base.update(overrides)
+    return STLPbRLCfg(**base)
+
+
+def _run(stl: STLPbRL, task: SyntheticTask, steps: range) -> list[dict[str, float]]:
+    """Drive the facade like a trainer: record, use r̂, maybe update. Returns the non-empty updates."""
+    updates = []
+    for step in steps:
+        rm_input, teacher_reward, fitness, done = task.step()
+        stl.record(rm_input, teacher_reward, fitness, done)
+        stl.reward(rm_input)
+        metrics = stl.maybe_update(step)
+        if metrics:
+            updates.append({**metrics, "step": step, "phase_name": stl.phase})
+    return updates
+
+
+def test_phase_schedule_tl_then_hybrid_then_sl(caplog):
+    stl = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, "cpu")
+    task = SyntheticTask(NUM_ENVS, seed=0)
+    with caplog.at_level(logging.INFO, logger="go1_stl.pbrl"):
+        updates = _run(stl, task, range(400))
+    assert [name for _, name in stl.phase_history] == ["tl", "tl+sl", "sl"]
+    (_, tl_start), (hybrid_step, _), (sl_step, _) = stl.phase_history
+    assert 0 < hybrid_step < sl_step
+    assert sum("phase tl -> tl+sl" in r.message for r in caplog.records) == 1
+    for update in updates:
+        if update["step"] < hybrid_step:
+            assert "tl_queries" in update and "sl_loss" not in update
+        if update["step"] > sl_step:
+            assert "tl_queries" not in update and "sl_loss" in update
+    assert any("tl_queries" in u and "sl_loss" in u for u in updates)  # both ran in the hybrid phase
+    assert stl.metrics()["phase"] == 2.0 and stl.phase == "sl"
+
+
+def test_facade_never_exceeds_the_budget():
+    stl = STLPbRL(_cfg(teacher=TeacherCfg(feedback_budget=55)), INPUT_DIM, NUM_ENVS, "cpu")
+    task = SyntheticTask(NUM_ENVS, seed=1)
+    queries = []
+    for step in range(300):
+        stl.record(*task.step())
+        metrics = stl.maybe_update(step)
+        assert stl.teacher.feedback_used <= 55
+        if "tl_queries" in metrics:
+            queries.append(int(metrics["tl_queries"]))
+    assert queries == [20, 20, 15]
+    assert stl.metrics()["feedback_used"] == 55.0 and stl.metrics()["feedback_budget"] == 55.0
+
+
+def test_pbrl_mode_freezes_after_budget_and_sl_mode_never_asks():
+    pbrl = STLPbRL(_cfg(mode="pbrl", teacher=TeacherCfg(feedback_budget=40)), INPUT_DIM, NUM_ENVS, "cpu")
+    sl = STLPbRL(_cfg(mode="sl"), INPUT_DIM, NUM_ENVS, "cpu")
+    _run(pbrl, SyntheticTask(NUM_ENVS, seed=2), range(200))
+    sl_updates = _run(sl, SyntheticTask(NUM_ENVS, seed=2), range(200))
+    assert [name for _, name in pbrl.phase_history] == ["tl", "frozen"]
+    assert pbrl.metrics()["success_segments"] == 0.0  # no self-learning in pbrl mode
+    assert sl.teacher.feedback_used == 0 and sl.phase == "sl" and sl_updates
+    assert all("tl_queries" not in u for u in sl_updates)
+
+
+def test_state_dict_round_trip_resumes_identically():
+    probe = random_segments(64, 1, seed=5)[:, 0]
+    uninterrupted = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, "cpu")
+    task = SyntheticTask(NUM_ENVS, seed=3)
+    expected_updates = _run(uninterrupted, task, range(300))
+
+    first_half = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, "cpu")
+    task = SyntheticTask(NUM_ENVS, seed=3)
+    updates = _run(first_half, task, range(150))
+    buffer = io.BytesIO()
+    torch.save(first_half.state_dict(), buffer)
+    buffer.seek(0)
+    resumed = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, "cpu")
+    resumed.load_state_dict(torch.load(buffer, weights_only=False))
+    updates += _run(resumed, task, range(150, 300))
+
+    assert len(updates) == len(expected_updates) > 0
+    for got, want in zip(updates, expected_updates):
+        assert got.keys() == want.keys()
+        for key in want:
+            assert got[key] == want[key] or (got[key] != got[key] and want[key] != want[key]), key
+    assert torch.equal(resumed.reward(probe), uninterrupted.reward(probe))
+    assert resumed.phase_history == uninterrupted.phase_history
+
+
+def test_state_dict_without_recent_steps_still_resumes():
+    stl = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, "cpu")
+    task = SyntheticTask(NUM_ENVS, seed=4)
+    _run(stl, task, range(100))
+    state = stl.state_dict(include_recent_steps=False)
+    assert "inputs" not in state["ring"]
+    resumed = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, "cpu")
+    resumed.load_state_dict(state)
+    assert resumed.ring.filled_steps == 0 and resumed.teacher.feedback_used == stl.teacher.feedback_used
+    _run(resumed, task, range(100, 250))
+    assert resumed.teacher.feedback_used > stl.teacher.feedback_used
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cpu_and_cuda_agree():
+    results = {}
+    for device in ("cpu", "cuda"):
+        stl = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, device)
+        task = SyntheticTask(NUM_ENVS, seed=6, device=device)
+        _run(stl, task, range(200))
+        _, _, labels = stl.labelled.view()
+        results[device] = (labels.cpu(), stl.reward(random_segments(64, 1, seed=7)[:, 0].to(device)).cpu(),
+                           stl.phase_history, stl.metrics()["success_segments"])  # fmt: skip
+    cpu, cuda = results["cpu"], results["cuda"]
+    assert torch.equal(cpu[0], cuda[0])  # same queries, same labels
+    assert torch.allclose(cpu[1], cuda[1], atol=1e-3)
+    assert cpu[2] == cuda[2] and cpu[3] == cuda[3]
