@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -93,21 +94,25 @@ def export_policy(policy, out_dir: Path | str, *, target: dict, run_info: dict |
         raise PolicyFileError(f"policy maps (1, {POLICY_OBS_DIM}) to {shape}, expected (1, {ACTION_DIM})")
 
     paths = ExportPaths(out / ONNX_FILE, out / TORCHSCRIPT_FILE, out / SIDECAR_FILE)
-    torch.onnx.export(
-        onnx_module,
-        (probe,),
-        str(paths.onnx),
-        input_names=[ONNX_INPUT],
-        output_names=[ONNX_OUTPUT],
-        opset_version=ONNX_OPSET,
-        dynamo=True,
-        dynamic_shapes=({0: torch.export.Dim("batch")},),
-        external_data=False,
-        verbose=False,
-    )
-    with torch.no_grad():
-        scripted = torch.jit.script(jit_module) if script else torch.jit.trace(jit_module, probe)
-    scripted.save(str(paths.torchscript))
+    with warnings.catch_warnings():
+        # torch 2.13 announces the deprecation of TorchScript and of a pytree class on every call.
+        warnings.filterwarnings("ignore", message=r"`torch\.jit\.", category=DeprecationWarning)
+        warnings.filterwarnings("ignore", message=r".*LeafSpec", category=FutureWarning)
+        torch.onnx.export(
+            onnx_module,
+            (probe,),
+            str(paths.onnx),
+            input_names=[ONNX_INPUT],
+            output_names=[ONNX_OUTPUT],
+            opset_version=ONNX_OPSET,
+            dynamo=True,
+            dynamic_shapes=({0: torch.export.Dim("batch")},),
+            external_data=False,
+            verbose=False,
+        )
+        with torch.no_grad():
+            scripted = torch.jit.script(jit_module) if script else torch.jit.trace(jit_module, probe)
+        scripted.save(str(paths.torchscript))
 
     max_diff = _check_onnx_matches(paths.onnx, onnx_module)
     sidecar = {
