@@ -37,3 +37,16 @@ class NormalisedMLP(torch.nn.Module):
 
 def export_test_policy(out_dir: Path, seed: int = 0, target: str = "height20") -> ExportPaths:
     return export_policy(NormalisedMLP(seed), out_dir, target=resolve_target(target).as_dict(), run_info={"source": "tests/deploy fixture", "seed": seed})
+
+
+class NanAtHighSpeed(NormalisedMLP):
+    """Outputs NaN when the (scaled) forward velocity command exceeds 5, i.e. above 2.5 m/s: a
+    policy that passes the export check but fails at run time."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        out = super().forward(obs)
+        return torch.where(obs[:, 6:7] > 5.0, torch.full_like(out, float("nan")), out)
+
+
+def export_nan_policy(out_dir: Path) -> ExportPaths:
+    return export_policy(NanAtHighSpeed(), out_dir, target=resolve_target("height20").as_dict(), run_info={"source": "tests/deploy NaN fixture"})

@@ -1,6 +1,6 @@
 """Faults with real processes: malformed payloads and an e-stop while the policy runs, the node
-killed with SIGKILL (its MCAP still reads; the bridge, without commands, damps), and the bridge
-killed mid-run (the node damps within 3 control periods and logs it)."""
+killed with SIGKILL (its MCAP still reads; the bridge, without commands, damps), the bridge killed
+mid-run (the node damps within 3 control periods and logs it), and a policy that outputs NaN."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import numpy as np
 from deploy.messages import CommandMode, HighLevelCommand, HighLevelFlag, NodeEvent, NodeMode, RobotState, StateFlag, Telemetry
 from deploy.replay import read_log, summarize_log
 from deploy.transport import Receiver, Sender, free_port, open_session
-from tests.deploy.conftest import RT_PRIORITY, cli, start_cli, stop, wait_for_line
+from tests.deploy.conftest import RT_PRIORITY, cli, read_json, start_cli, stop, wait_for_line
+from tests.deploy.policies import export_nan_policy
 
 PERIOD_NS = 20_000_000
 FAST_START = ["--passive-s", "0.2", "--standup-s", "0.4", "--standup-hold-s", "0.2"]
@@ -123,3 +124,18 @@ def test_bridge_killed_node_damps_within_three_periods(policy_dir, port, tmp_pat
     events = [json.loads(m.data)["message"] for m in log.topic("/events")]
     assert any(e.startswith("policy -> damping: stale_state (no RobotState for") for e in events)
     assert "ticks" in node_out.read_text()
+
+
+def test_nan_action_damps(tmp_path):
+    export_nan_policy(tmp_path / "nan_policy")
+    result = cli(
+        "deploy", str(tmp_path / "nan_policy"), "--dry-run", "--duration", "2", "--velocity", "3", "0", "0",
+        "--log", str(tmp_path / "nan.mcap"), "--summary-json", str(tmp_path / "nan.json"), "--rt-priority", RT_PRIORITY, *FAST_START,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = read_json(tmp_path / "nan.json")
+    assert summary["damping_reason"] == "nonfinite" and summary["modes"]["policy"] == 0
+    telemetry = read_log(tmp_path / "nan.mcap").decoded("telemetry", Telemetry)
+    tripped = next(t for t in telemetry if t.events & NodeEvent.NONFINITE)
+    assert tripped.mode == NodeMode.DAMPING and tripped.inference_ns > 0
+    assert np.isfinite(tripped.action).all()  # logged as zeros, the raw NaN never leaves the node
