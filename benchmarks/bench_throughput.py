@@ -4,6 +4,7 @@ code with one environment and one seed, measured in the same run on the same mac
 
     .venv/bin/python benchmarks/bench_throughput.py                                 # CPU, small nets
     python benchmarks/bench_throughput.py --device cuda --sizes task --seeds 1,3,5,10   # the GPU run
+    python benchmarks/bench_throughput.py --device cuda --sizes task --seeds 1,5,10 --env-workers 5
 
 Writes benchmarks/results/bench_throughput-<machine>-<yyyymmdd>.json with machine, date, commit and
 command. "--sizes task" uses the task's real networks (Meta-world 256x3, batch 512; DMC 1024x2,
@@ -56,7 +57,7 @@ def git_commit() -> str | None:
         return None
 
 
-def measure(suite: str, task: str, algo: str, seeds: int, warmup: int, steps: int, device: str, sizes: str) -> dict:
+def measure(suite: str, task: str, algo: str, seeds: int, warmup: int, steps: int, device: str, sizes: str, env_workers: int = 0) -> dict:
     """Steps/s of one trainer with `seeds` batched seeds over `steps` steps after `warmup` steps
     (the warm-up ends the random seed steps and, for PbRL methods, starts reward learning)."""
     import torch
@@ -71,7 +72,7 @@ def measure(suite: str, task: str, algo: str, seeds: int, warmup: int, steps: in
                  "reset_critic_updates=10", f"reward_learning.query_every_steps={max(steps // 4, 1)}"]  # fmt: skip
     cfg = apply_overrides(cfg, overrides + (SMALL if sizes == "small" else []))
     with tempfile.TemporaryDirectory() as run_dir:
-        trainer = Trainer(cfg, list(range(seeds)), Path(run_dir), device=device, tensorboard=False)
+        trainer = Trainer(cfg, list(range(seeds)), Path(run_dir), device=device, tensorboard=False, env_workers=env_workers if seeds > 1 else 0)
         trainer.train(until_step=warmup)
         if trainer.device.type == "cuda":
             torch.cuda.synchronize()
@@ -119,6 +120,7 @@ def main() -> int:
     parser.add_argument("--sizes", choices=("small", "task"), default=None, help="network sizes (default: small on CPU, task on GPU)")
     parser.add_argument("--repeats", type=int, default=3, help="alternating repeats; the median is reported (default 3)")
     parser.add_argument("--torch-threads", type=int, default=1)
+    parser.add_argument("--env-workers", type=int, default=0, help="worker processes for the batched runs' envs (default 0)")
     parser.add_argument("--out", default=None)
     args = parser.parse_args()
 
@@ -133,7 +135,7 @@ def main() -> int:
     samples: dict[int, list[dict]] = {seeds: [] for seeds in batch_sizes}
     for repeat in range(args.repeats):
         for seeds in batch_sizes:
-            sample = measure(args.suite, args.task, args.algo, seeds, args.warmup, args.steps, args.device, sizes)
+            sample = measure(args.suite, args.task, args.algo, seeds, args.warmup, args.steps, args.device, sizes, args.env_workers)
             samples[seeds].append(sample)
             print(f"repeat {repeat}: {seeds:3d} seed(s): {sample['env_steps_per_s']:8.1f} env steps/s", flush=True)
     results = []
@@ -177,6 +179,7 @@ def main() -> int:
         "task": args.task,
         "algo": args.algo,
         "network_sizes": sizes,
+        "env_workers": args.env_workers,
         "results": results,
         "env_only_steps_per_s": env_rate,
         "notes": "plain = the same trainer code with one environment and one seed; env_steps_per_s sums over seeds; "

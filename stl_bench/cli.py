@@ -64,6 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="stop (with a checkpoint) at the first episode end after this many minutes")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a config field, e.g. --set sac.batch_size=256 --set reward_learning.segment_steps=25")
+    run.add_argument("--env-workers", type=int, default=0,
+                     help="step the environments in this many worker processes (default 0: in-process)")
     run.add_argument("--torch-threads", type=int, default=1,
                      help="CPU threads for torch (default 1: the networks' many small ops lose to thread hand-offs)")
     run.add_argument("--no-tensorboard", action="store_true", help="write JSONL logs only")
@@ -141,7 +143,10 @@ def _run(args: argparse.Namespace) -> int:
     for seeds in groups:
         left_s = None if budget_s is None else budget_s - (time.monotonic() - started)
         try:
-            trainer = Trainer(cfg, seeds, run_dir, device=args.device, tensorboard=not args.no_tensorboard, resume=args.resume)
+            trainer = Trainer(
+                cfg, seeds, run_dir, device=args.device, tensorboard=not args.no_tensorboard,
+                resume=args.resume, env_workers=args.env_workers,
+            )  # fmt: skip
         except MetaworldUnavailable as err:
             raise UserError(str(err)) from err
         except ValueError as err:

@@ -24,7 +24,7 @@ import torch
 
 from stl_bench.algorithms import AlgorithmSpec, algorithm_spec
 from stl_bench.config import RunConfig
-from stl_bench.envs.vec import VecTaskEnv, episode_success
+from stl_bench.envs.vec import episode_success, make_vec_env
 from stl_bench.replay import ReplayBuffer
 from stl_bench.reward_learning import SeedRewardLearner
 from stl_bench.runlog import RunLogger
@@ -85,7 +85,10 @@ class Trainer:
         device: str = "auto",
         tensorboard: bool = True,
         resume: bool = False,
+        env_workers: int = 0,
     ) -> None:
+        """`env_workers` > 0 steps the training and the evaluation environments in that many worker
+        processes each (same results, faster with many seeds on a many-core host)."""
         self.cfg = cfg.resolved()
         self.algo: AlgorithmSpec = algorithm_spec(self.cfg.algo)
         self.seeds = tuple(int(s) for s in seeds)
@@ -95,9 +98,9 @@ class Trainer:
         self.checkpoint_file = checkpoint_path(self.run_dir, self.seeds)
         self._seed_everything()
 
-        self.env = VecTaskEnv(self.cfg.suite, self.cfg.task, self.seeds)
+        self.env = make_vec_env(self.cfg.suite, self.cfg.task, self.seeds, env_workers)
         eval_seeds = [EVAL_SEED_OFFSET + 1000 * s + i for s in self.seeds for i in range(self.cfg.eval_episodes)]
-        self.eval_env = VecTaskEnv(self.cfg.suite, self.cfg.task, eval_seeds)
+        self.eval_env = make_vec_env(self.cfg.suite, self.cfg.task, eval_seeds, env_workers)
         obs_dim, action_dim = self.env.obs_dim, self.env.action_dim
         self.agent = BatchedSAC(self.cfg.sac, self.num_seeds, obs_dim, action_dim, self.device, self.generator)
         self.replay = ReplayBuffer(self.num_seeds, self.cfg.replay_capacity, obs_dim, action_dim, self.device)
@@ -167,8 +170,10 @@ class Trainer:
             action = torch.rand(obs.shape[0], self.env.action_dim, device=self.device, generator=self.generator) * 2 - 1
         else:
             action = self.agent.act(obs[:, None], sample=True)[:, 0]
-        self._update(self.step)
+        # Fetch the action before launching the update: on a GPU the update then runs while the CPU
+        # steps the environments (nothing in it waits for the host).
         action_np = action.cpu().numpy()
+        self._update(self.step)
         result = self.env.step(action_np)
         next_obs = torch.as_tensor(result.obs, dtype=torch.float32, device=self.device)
         rm_input = torch.cat([obs, action], dim=-1)
@@ -324,3 +329,5 @@ class Trainer:
 
     def close(self) -> None:
         self.logger.close()
+        self.env.close()
+        self.eval_env.close()

@@ -91,3 +91,98 @@ class VecTaskEnv:
     def set_rng_states(self, states: list[Any]) -> None:
         for task, state in zip(self._tasks, states):
             task.set_rng_state(state)
+
+    def close(self) -> None:
+        """Nothing to release in-process (the same interface as `SubprocVecTaskEnv`)."""
+
+
+def _worker(connection, suite: str, task: str, seeds: list[int]) -> None:
+    """Serve one chunk of instances to a `SubprocVecTaskEnv` until told to close."""
+    env = VecTaskEnv(suite, task, seeds)
+    while True:
+        command, payload = connection.recv()
+        if command == "reset":
+            connection.send(env.reset())
+        elif command == "step":
+            connection.send(env.step(payload))
+        elif command == "rng_states":
+            connection.send(env.rng_states())
+        elif command == "set_rng_states":
+            env.set_rng_states(payload)
+            connection.send(None)
+        elif command == "close":
+            connection.close()
+            return
+
+
+class SubprocVecTaskEnv:
+    """`VecTaskEnv` with its instances spread over worker processes that step in parallel.
+
+    Same interface and the same results as the in-process version (each instance is independent);
+    worth it when stepping all instances costs more than a SAC update, e.g. many seeds and the
+    evaluation's seeds x episodes instances on a many-core GPU host.
+    """
+
+    def __init__(self, suite: str, task: str, seeds: Sequence[int], workers: int) -> None:
+        import multiprocessing
+
+        if workers < 1:
+            raise ValueError(f"workers must be >= 1, got {workers}")
+        seeds = list(seeds)
+        workers = min(workers, len(seeds))
+        bounds = np.linspace(0, len(seeds), workers + 1).round().astype(int)
+        self._chunks = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        # spawn: the parent may hold CUDA state, which forked children must not inherit.
+        context = multiprocessing.get_context("spawn")
+        self._connections = []
+        self._processes = []
+        for a, b in self._chunks:
+            parent, child = context.Pipe()
+            process = context.Process(target=_worker, args=(child, suite, task, seeds[a:b]), daemon=True)
+            process.start()
+            child.close()
+            self._connections.append(parent)
+            self._processes.append(process)
+        probe = VecTaskEnv(suite, task, seeds[:1])
+        self.suite = suite
+        self.num_envs = len(seeds)
+        self.obs_dim, self.action_dim, self.episode_steps = probe.obs_dim, probe.action_dim, probe.episode_steps
+
+    def _all(self, command: str, payloads: Sequence[Any] | None = None) -> list[Any]:
+        for i, connection in enumerate(self._connections):
+            connection.send((command, None if payloads is None else payloads[i]))
+        return [connection.recv() for connection in self._connections]
+
+    def reset(self) -> np.ndarray:
+        return np.concatenate(self._all("reset"))
+
+    def step(self, actions: np.ndarray) -> VecStep:
+        if actions.shape != (self.num_envs, self.action_dim):
+            raise ValueError(f"actions must have shape {(self.num_envs, self.action_dim)}, got {actions.shape}")
+        parts = self._all("step", [actions[a:b] for a, b in self._chunks])
+        return VecStep(
+            obs=np.concatenate([p.obs for p in parts]),
+            reward=np.concatenate([p.reward for p in parts]),
+            fitness=np.concatenate([p.fitness for p in parts]),
+            success=np.concatenate([p.success for p in parts]),
+            episode_done=parts[0].episode_done,
+        )
+
+    def rng_states(self) -> list[Any]:
+        return [state for part in self._all("rng_states") for state in part]
+
+    def set_rng_states(self, states: list[Any]) -> None:
+        self._all("set_rng_states", [states[a:b] for a, b in self._chunks])
+
+    def close(self) -> None:
+        for connection in self._connections:
+            connection.send(("close", None))
+        for process in self._processes:
+            process.join(timeout=10)
+
+
+def make_vec_env(suite: str, task: str, seeds: Sequence[int], workers: int = 0) -> VecTaskEnv | SubprocVecTaskEnv:
+    """In-process instances (`workers` 0), or spread over `workers` processes."""
+    if workers <= 0:
+        return VecTaskEnv(suite, task, seeds)
+    return SubprocVecTaskEnv(suite, task, seeds, workers)

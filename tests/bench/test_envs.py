@@ -87,3 +87,26 @@ def test_bad_actions_are_rejected():
     env.reset()
     with pytest.raises(ValueError, match="actions must have shape"):
         env.step(np.zeros((2, env.action_dim)))
+
+
+def test_worker_processes_give_the_same_steps():
+    from stl_bench.envs.vec import SubprocVecTaskEnv
+
+    seeds = [0, 1, 2]
+    local = VecTaskEnv("dmc", "walker", seeds)
+    remote = SubprocVecTaskEnv("dmc", "walker", seeds, workers=2)
+    try:
+        np.testing.assert_array_equal(local.reset(), remote.reset())
+        actions = np.random.default_rng(0).uniform(-1, 1, (20, 3, local.action_dim))
+        for action in actions:
+            a, b = local.step(action), remote.step(action)
+            np.testing.assert_array_equal(a.obs, b.obs)
+            np.testing.assert_array_equal(a.reward, b.reward)
+            np.testing.assert_array_equal(a.fitness, b.fitness)
+        states = remote.rng_states()
+        assert len(states) == 3
+        first = remote.reset()
+        remote.set_rng_states(states)
+        np.testing.assert_array_equal(remote.reset(), first)
+    finally:
+        remote.close()
