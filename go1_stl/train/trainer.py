@@ -315,7 +315,7 @@ class Trainer:
 
     def _postfix(self, row: dict[str, float]) -> str:
         parts = [
-            f"{row['steps_per_s'] / 1e3:.0f}k st/s",
+            f"{row['steps_per_s']:,.0f} st/s",
             f"R {row['episode_return']:.2f}" if not math.isnan(row["episode_return"]) else "R -",
             f"E {row['corner_error_cm']:.1f}cm",
             f"dh {row['height_error_cm']:.1f}cm",
