@@ -107,7 +107,7 @@ def test_state_dict_round_trip_resumes_identically():
     torch.save(first_half.state_dict(), buffer)
     buffer.seek(0)
     resumed = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, "cpu")
-    resumed.load_state_dict(torch.load(buffer, weights_only=False))
+    resumed.load_state_dict(torch.load(buffer))  # weights_only: plain tensors and Python values
     updates += _run(resumed, task, range(150, 300))
 
     assert len(updates) == len(expected_updates) > 0
