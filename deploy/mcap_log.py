@@ -13,14 +13,18 @@ both CLOCK_MONOTONIC ns, the metadata record `clock` gives the offset to Unix ti
 | `/events` | json / `foxglove.Log` | mode changes and safety trips |
 | `/rejected` | json / jsonschema | payloads the node's receivers rejected, with the reason |
 
-Chunks are zstd-compressed and small, and the writer flushes a chunk every `flush_interval_s`, so
-a killed process leaves a file readable up to its last chunk. The policy sidecar is an attachment.
+Chunks are zstd-compressed and small, and the writer closes a chunk every `flush_interval_s`; a
+background thread writes the bytes out as they come, so a killed process leaves a file readable up
+to its last chunk and the control loop never waits for the disk. The policy sidecar is an attachment.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import queue
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -142,11 +146,47 @@ def _posture_json(height_m: float, corners_m, pitch_rad: float, roll_rad: float)
     }
 
 
+class BackgroundFile:
+    """Write-only file whose bytes reach the disk from a background thread, so that the control
+    loop never blocks on the filesystem (page-cache writeback can stall a writer for tens of ms).
+    Provides what the MCAP writer uses: write, tell, flush, close."""
+
+    def __init__(self, path: Path) -> None:
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._queue: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        self._offset = 0
+        self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
+        self._thread.start()
+
+    def write(self, data) -> int:
+        chunk = bytes(data)
+        self._queue.put(chunk)
+        self._offset += len(chunk)
+        return len(chunk)
+
+    def tell(self) -> int:
+        return self._offset
+
+    def flush(self) -> None:
+        """Nothing to do: the thread writes each piece as soon as it is queued."""
+
+    def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join()
+        os.close(self._fd)
+
+    def _drain(self) -> None:
+        while (chunk := self._queue.get()) is not None:
+            view = memoryview(chunk)
+            while view:
+                view = view[os.write(self._fd, view) :]
+
+
 class McapLogger:
     def __init__(self, path: Path | str, keys: Keys, sidecar_bytes: bytes | None = None, flush_interval_s: float = 0.5) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")
+        self._file = BackgroundFile(self.path)
         self._writer = Writer(self._file, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="go1-stl deploy")
         self._flush_interval_ns = int(flush_interval_s * 1e9)

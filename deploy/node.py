@@ -69,6 +69,8 @@ class NodeConfig:
     phase_offset_s: float = 0.0005
     """Ticks fall this long after the bridge's typical state stamp (delivery takes ~0.1 ms)."""
     phase_sampling_s: float = 0.1
+    fresh_state_wait_s: float = 0.001
+    """At a tick whose state has not arrived yet, wait this long for it before using the last one."""
     shutdown_damping_ticks: int = 5
     """Damping commands sent after Ctrl-C / end of run before the node exits."""
     flush_interval_s: float = 0.5
@@ -176,6 +178,10 @@ class DeployNode:
         spin_ns = int(cfg.spin_margin_s * 1e9)
         late_ns = int(cfg.late_threshold_s * 1e9)
         stale_ns = int(cfg.safety.stale_state_timeout_s * 1e9)
+        # The state of this tick's phase is stamped ~phase_offset before the deadline; older than
+        # that by half a state period means it has not arrived yet.
+        fresh_after_ns = int(cfg.phase_offset_s * 1e9) + _STATE_PERIOD_NS // 2
+        fresh_wait_ns = int(cfg.fresh_state_wait_s * 1e9)
         # Phase-lock the ticks just after a state publication, at least 2 ms from now.
         ref_ns = self._state_phase_ns(first) + int(cfg.phase_offset_s * 1e9)
         now = time.monotonic_ns()
@@ -196,6 +202,8 @@ class DeployNode:
             # Critical path: decode only the newest state now, the rest after publishing.
             drained_states = self._rx_state.drain()
             newest = self._rx_state.newest_valid(drained_states)
+            if newest is None or newest.msg.stamp_ns < wake - fresh_after_ns:
+                newest = self._wait_fresh_state(drained_states, newest, wake - fresh_after_ns, wake + fresh_wait_ns)
             highs, rej_h = self._rx_high.poll()
             if newest is not None:
                 latest, last_new_state_ns = newest, wake
@@ -297,6 +305,18 @@ class DeployNode:
                 missed = behind_ns // period_ns
                 skipped += missed
                 k += missed
+
+    def _wait_fresh_state(self, drained: list, newest: Received[RobotState] | None, stamp_after_ns: int, until_ns: int) -> Received[RobotState] | None:
+        """Poll (appending to `drained`) until a state stamped after `stamp_after_ns` arrives or
+        `until_ns` passes; the newest valid state seen."""
+        while time.monotonic_ns() < until_ns:
+            more = self._rx_state.drain()
+            if more:
+                drained.extend(more)
+                newest = self._rx_state.newest_valid(more) or newest
+                if newest is not None and newest.msg.stamp_ns >= stamp_after_ns:
+                    break
+        return newest
 
     def _count(self, topic: str, n: int = 1) -> None:
         self._message_counts[topic] = self._message_counts.get(topic, 0) + n
