@@ -134,15 +134,27 @@ def test_state_dict_without_recent_steps_still_resumes():
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
 def test_cpu_and_cuda_agree():
+    # Uniform queries: with a scoring scheme, float rounding could reorder two near-equal candidates.
+    cfg = _cfg(query=QueryCfg(scheme="uniform", batch_size=20))
+    probe = random_segments(64, 1, seed=7)[:, 0]
     results = {}
     for device in ("cpu", "cuda"):
-        stl = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, device)
+        stl = STLPbRL(cfg, INPUT_DIM, NUM_ENVS, device)
         task = SyntheticTask(NUM_ENVS, seed=6, device=device)
-        _run(stl, task, range(200))
+        for step in range(200):
+            rm_input, teacher_reward, fitness, done = task.step()
+            if device == "cuda":
+                torch.cuda.set_sync_debug_mode("error")  # record and reward never wait for the GPU
+            try:
+                stl.record(rm_input, teacher_reward, fitness, done)
+                stl.reward(rm_input)
+            finally:
+                torch.cuda.set_sync_debug_mode("default")
+            stl.maybe_update(step)
         _, _, labels = stl.labelled.view()
-        results[device] = (labels.cpu(), stl.reward(random_segments(64, 1, seed=7)[:, 0].to(device)).cpu(),
-                           stl.phase_history, stl.metrics()["success_segments"])  # fmt: skip
+        results[device] = (labels.cpu(), stl.reward(probe.to(device)).cpu(), stl.phase_history,
+                           stl.metrics()["success_segments"], stl.metrics()["feedback_used"])  # fmt: skip
     cpu, cuda = results["cpu"], results["cuda"]
     assert torch.equal(cpu[0], cuda[0])  # same queries, same labels
     assert torch.allclose(cpu[1], cuda[1], atol=1e-3)
-    assert cpu[2] == cuda[2] and cpu[3] == cuda[3]
+    assert cpu[2:] == cuda[2:]
