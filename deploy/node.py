@@ -15,6 +15,8 @@ The deadlines are phase-locked once, at start, to the bridge's 400 Hz state stre
 
 from __future__ import annotations
 
+import collections
+import gc
 import math
 import signal
 import time
@@ -95,7 +97,13 @@ class DeployNode:
         self.target_pitch_deg = float(target.get("pitch_deg", 0.0))
         self.velocity_command = np.array(config.velocity_command, dtype=np.float64)
         self.telemetry: list[Telemetry] = []
-        self.truths: list[SimTruth] = []
+        # Ground truth kept for the summary: the first and last seen (real-time factor) and the one
+        # of each tick's state (posture); the rest is only logged.
+        self._recent_truths: collections.deque[SimTruth] = collections.deque(maxlen=64)
+        self._tick_truths: list[SimTruth] = []
+        self._first_truth: SimTruth | None = None
+        self._awaited_truth_seqs: set[int] = set()
+        self._matched_truth_seqs: set[int] = set()
         self._stop_event = 0
         self._message_counts: dict[str, int] = {}
 
@@ -136,7 +144,10 @@ class DeployNode:
                 logger.close()
             session.close()
         counts = logger.counts if logger is not None else self._message_counts
-        return summarize(self.telemetry, self.truths, counts)
+        truths = self._tick_truths
+        if self._first_truth is not None:
+            truths = [self._first_truth, *truths, self._recent_truths[-1]]
+        return summarize(self.telemetry, truths, counts)
 
     def _wait_for_state(self, peer_check: Callable[[], str | None] | None) -> Received[RobotState]:
         cfg = self.config
@@ -196,6 +207,9 @@ class DeployNode:
         k = 0
         if self._logger is not None:
             self._logger.event(t0, f"start: {fsm.mode.name.lower()}", LOG_INFO)
+        # Long-lived set-up objects leave the collector's view: full collections stay short.
+        gc.collect()
+        gc.freeze()
         while True:
             deadline = t0 + k * period_ns
             wake = sleep_until(deadline, spin_ns)
@@ -291,9 +305,9 @@ class DeployNode:
             )
             tel_payload, _ = self._tx_tel.send(tel)
             self.telemetry.append(tel)
-            self.truths.extend(t.msg for t in truths)
+            tick_truth = self._match_truth(state.seq, [t.msg for t in truths])
             self._log_received(states, rej_s + rej_h + rej_t, highs, truths)
-            self._log_tick(cmd, cmd_payload, tel, tel_payload, mode_before, fsm, events, wake - last_new_state_ns)
+            self._log_tick(cmd, cmd_payload, tel, tel_payload, tick_truth, mode_before, fsm, wake - last_new_state_ns)
 
             if fsm.mode == NodeMode.DAMPING and self._stop_event:
                 damping_ticks_after_stop += 1
@@ -318,6 +332,25 @@ class DeployNode:
                     break
         return newest
 
+    def _match_truth(self, state_seq: int, new: list[SimTruth]) -> SimTruth | None:
+        """Keep the truth of each tick's state (it may arrive a tick late); returns this tick's."""
+        if new and self._first_truth is None:
+            self._first_truth = new[0]
+        for truth in new:
+            self._recent_truths.append(truth)
+            if truth.seq in self._awaited_truth_seqs:
+                self._awaited_truth_seqs.discard(truth.seq)
+                self._matched_truth_seqs.add(truth.seq)
+                self._tick_truths.append(truth)
+        found = next((t for t in reversed(self._recent_truths) if t.seq == state_seq), None)
+        if state_seq not in self._matched_truth_seqs:
+            if found is None:
+                self._awaited_truth_seqs.add(state_seq)
+            else:
+                self._matched_truth_seqs.add(state_seq)
+                self._tick_truths.append(found)
+        return found
+
     def _count(self, topic: str, n: int = 1) -> None:
         self._message_counts[topic] = self._message_counts.get(topic, 0) + n
 
@@ -337,14 +370,15 @@ class DeployNode:
         for r in rejected:
             logger.rejected(r)
 
-    def _log_tick(self, cmd, cmd_payload: bytes, tel: Telemetry, tel_payload: bytes, mode_before: NodeMode, fsm: SafetyFSM, events: int, state_age_ns: int) -> None:
+    def _log_tick(
+        self, cmd, cmd_payload: bytes, tel: Telemetry, tel_payload: bytes, truth: SimTruth | None, mode_before: NodeMode, fsm: SafetyFSM, state_age_ns: int
+    ) -> None:
         logger = self._logger
         if logger is None:
             self._count(self.keys.cmd)
             self._count(self.keys.telemetry)
             return
         logger.command(cmd, cmd_payload)
-        truth = self.truths[-1] if self.truths and self.truths[-1].seq == tel.state_seq else _find_truth(self.truths, tel.state_seq)
         logger.tick(tel, tel_payload, truth)
         if fsm.mode != mode_before:
             text = f"{mode_before.name.lower()} -> {fsm.mode.name.lower()}"
@@ -357,10 +391,3 @@ class DeployNode:
                 level = LOG_WARNING if fsm.trip_events & ~(NodeEvent.DURATION_REACHED | NodeEvent.INTERRUPTED) else LOG_INFO
             logger.event(tel.stamp_ns, text, level)
         logger.maybe_flush(tel.stamp_ns)
-
-
-def _find_truth(truths: list[SimTruth], seq: int) -> SimTruth | None:
-    for truth in reversed(truths[-16:]):
-        if truth.seq == seq:
-            return truth
-    return None
