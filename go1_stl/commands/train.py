@@ -32,6 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="continue a run from its newest checkpoint (or the given model_<it>.pt)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override any config field, e.g. --set ppo.learning_rate=5e-4 --set env.sim.iterations=8")
+    parser.add_argument("--max-wall-s", type=float, default=None,
+                        help="stop after this many seconds (checkpoint saved; continue with --resume)")
     parser.add_argument("--no-export", action="store_true", help="skip the ONNX export at the end")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or tables")
 
@@ -80,8 +82,12 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"device '{cfg.device}' is not available here: use --device cpu")
     trainer = Trainer(cfg, run_dir, resume_state=state, verbose=not args.quiet)
     print(f"run folder: {run_dir}")
-    clock = trainer.learn()
+    clock = trainer.learn(time_budget_s=args.max_wall_s)
     last = clock.history[-1] if clock.history else {}
+    if clock.iteration < cfg.iterations:
+        print(f"stopped at iteration {clock.iteration} of {cfg.iterations} (--max-wall-s); continue with "
+              f"`go1-stl train --resume {run_dir}`")
+        return 0
     print(f"done: {clock.iteration} iterations, {clock.env_steps} env steps in {clock.wall_s:.0f} s; "
           f"corner error E {last.get('corner_error_cm', math.nan):.2f} cm, fall rate {last.get('fall_rate', math.nan):.2f}")
     if not args.no_export:

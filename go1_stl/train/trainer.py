@@ -13,9 +13,12 @@ Per-step bookkeeping stays on the device; the host reads metrics once per iterat
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -186,7 +189,8 @@ class Trainer:
         self.env = Go1Env(env_cfg, verbose=verbose)
         self.env_cfg = env_cfg
         obs = self.env.get_observations()
-        self.alg = PPO.construct_algorithm(obs, self.env, rsl_train_cfg(cfg), str(self.device))
+        with contextlib.redirect_stdout(sys.stdout if verbose else io.StringIO()):  # rsl-rl prints the models
+            self.alg = PPO.construct_algorithm(obs, self.env, rsl_train_cfg(cfg), str(self.device))
 
         self.stl = None
         if cfg.mode in RM_MODES:
@@ -206,7 +210,9 @@ class Trainer:
         }, indent=2, default=str))
 
     # ------------------------------------------------------------------ loop
-    def learn(self) -> RunClock:
+    def learn(self, time_budget_s: float | None = None) -> RunClock:
+        """Train up to cfg.iterations; with `time_budget_s`, stop (and save) once that much wall time
+        has passed in this call, so a run can continue across time-limited jobs with --resume."""
         from tqdm import tqdm
 
         cfg, env, alg = self.cfg, self.env, self.alg
@@ -217,7 +223,8 @@ class Trainer:
             return self.clock
         bar = tqdm(total=end_it, initial=start_it, desc=f"{self.target.name}/{cfg.mode}", unit="it",
                    disable=not self.verbose, dynamic_ncols=True)
-        t_run = time.monotonic() - self.clock.wall_s
+        t_call = time.monotonic()
+        t_run = t_call - self.clock.wall_s
         it = start_it
         try:
             for it in range(start_it, end_it):
@@ -244,8 +251,11 @@ class Trainer:
                 row = self._log(it, extras, losses, stl_metrics, t_collect, t_rm, t_learn)
                 bar.set_postfix_str(self._postfix(row), refresh=False)
                 bar.update(1)
-                if (it + 1) % cfg.save_interval == 0 or it + 1 == end_it:
+                out_of_time = time_budget_s is not None and time.monotonic() - t_call >= time_budget_s
+                if (it + 1) % cfg.save_interval == 0 or it + 1 == end_it or out_of_time:
                     self.save()
+                if out_of_time:
+                    break
         except KeyboardInterrupt:
             bar.close()
             path = self.save()

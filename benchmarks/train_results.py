@@ -1,0 +1,121 @@
+"""Training results on the GPU (issue 5): one run per (target, mode, seed), resumable across
+time-limited jobs, then evaluation of the exported policy and the result file
+
+    benchmarks/results/train-<target>-<mode>-seed<k>-<card>.json
+    {"card", "date", "commit", "command", "target", "mode", "seed", "feedback_used", "env_steps",
+     "wall_s", "train_steps_per_s", "final": {"corner_error_cm", "height_error_cm", "pitch_error_deg",
+     "fall_rate"}, "time_to_2cm_s", ...}
+
+    python benchmarks/train_results.py --target slope30 --mode stl --seed 0 --iterations 400 \
+        --runs-dir /tmp/runs --out benchmarks/results --budget-s 500
+
+Run it again with the same arguments to continue a run that ran out of --budget-s. "final" is the
+batched-env evaluation (64 episodes of 20 s, nominal physics, the target's slope); "time_to_2cm_s"
+is the training wall time at which the mean corner error of the worlds on the target slope first
+fell below 2 cm. The SL overhead is measured inside the stl run: the mean time of the SL-only
+reward-model updates over the mean iteration time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from go1_stl.evaluate import EvalCfg, evaluate  # noqa: E402
+from go1_stl.train.config import TrainCfg, resolve_config  # noqa: E402
+from go1_stl.train.trainer import Trainer, resume_config  # noqa: E402
+
+
+def commit() -> str:
+    if os.environ.get("GO1_STL_COMMIT"):
+        return os.environ["GO1_STL_COMMIT"]
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def card_name() -> str:
+    return torch.cuda.get_device_name(0).replace(" ", "_") if torch.cuda.is_available() else "cpu"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--target", default="slope30")
+    parser.add_argument("--mode", default="stl")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--iterations", type=int, default=400)
+    parser.add_argument("--num-envs", type=int, default=4096)
+    parser.add_argument("--preset", default="gpu")
+    parser.add_argument("--device", default="cuda:0" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--budget-s", type=float, default=None, help="wall time for this call's training")
+    parser.add_argument("--runs-dir", default="logs/results")
+    parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument("--eval-episodes", type=int, default=64)
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    args = parser.parse_args()
+
+    run_dir = Path(args.runs_dir) / f"{args.target}-{args.mode}-seed{args.seed}"
+    if any(run_dir.glob("model_*.pt")):
+        cfg, state, run_dir = resume_config(run_dir, {"iterations": args.iterations})
+    else:
+        overrides = {"target": args.target, "mode": args.mode, "seed": args.seed, "iterations": args.iterations,
+                     "num_envs": args.num_envs, "preset": args.preset, "device": args.device}
+        overrides.update(dict(item.split("=", 1) for item in args.set))
+        cfg, state = resolve_config(TrainCfg(), overrides, torch.cuda.is_available()), None
+    trainer = Trainer(cfg, run_dir, resume_state=state, verbose=False)
+    clock = trainer.learn(time_budget_s=args.budget_s)
+    history = clock.history
+    status = "done" if clock.iteration >= cfg.iterations else "partial"
+    print(f"{run_dir.name}: iteration {clock.iteration}/{cfg.iterations} ({status}), {clock.wall_s:.0f} s")
+
+    result = {
+        "card": card_name(),
+        "date": dt.date.today().isoformat(),
+        "commit": commit(),
+        "command": "python " + " ".join(sys.argv),
+        "status": status,
+        "target": trainer.target.as_dict(),
+        "mode": cfg.mode,
+        "seed": cfg.seed,
+        "num_envs": cfg.num_envs,
+        "iterations": clock.iteration,
+        "feedback_used": int(trainer.stl.teacher.feedback_used) if trainer.stl is not None else 0,
+        "env_steps": clock.env_steps,
+        "wall_s": clock.wall_s,
+        "train_steps_per_s": clock.env_steps / clock.wall_s if clock.wall_s else math.nan,
+        "time_to_2cm_s": clock.time_to_2cm_s,
+        "env_steps_to_2cm": clock.steps_to_2cm,
+        "final_training_iteration": history[-1] if history else None,
+    }
+    iteration_s = [h["collect_s"] + h["rm_update_s"] + h["ppo_update_s"] for h in history]
+    sl_only = [h["rm_update_s"] for h in history if h.get("phase") == "sl"]
+    if sl_only and iteration_s:
+        result["sl_update_share_of_iteration"] = (sum(sl_only) / len(sl_only)) / (sum(iteration_s) / len(iteration_s))
+    if status == "done":
+        export = trainer.export()
+        evaluation = evaluate(export, run_dir / "eval", EvalCfg(episodes=args.eval_episodes, device=args.device))
+        m = evaluation["batched_env"]
+        result["final"] = {k: m[k] for k in ("corner_error_cm", "height_error_cm", "pitch_error_deg", "fall_rate")}
+        result["final"].update({k: m[k] for k in ("roll_error_deg", "lin_vel_error_m_s")})
+        result["export"] = str(export)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"train-{args.target}-{cfg.mode}-seed{cfg.seed}-{card_name()}.json"
+    path.write_text(json.dumps(result, indent=2))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
