@@ -41,6 +41,15 @@ def machine_name() -> str:
     return re.sub(r"[^A-Za-z0-9]+", "-", raw).strip("-").lower()
 
 
+def cpu_steal_s() -> float | None:
+    """CPU time the hypervisor took from this VM so far (all CPUs), from /proc/stat."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def git_commit() -> str | None:
     try:
         return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, check=True).stdout.strip()
@@ -71,7 +80,9 @@ def main() -> int:
         if args.rt_priority:
             command += ["--rt-priority", str(args.rt_priority)]
         runner = [sys.executable, "-c", "import sys; from go1_stl.cli import main; sys.exit(main())"]
+        steal_before = cpu_steal_s()
         result = subprocess.run([*runner, *command[1:]], cwd=REPO_ROOT, text=True, capture_output=True)
+        steal_after = cpu_steal_s()
         print(result.stdout)
         if result.returncode != 0:
             print(result.stderr, file=sys.stderr)
@@ -97,6 +108,7 @@ def main() -> int:
         "bridge_rtf": summary["bridge_rtf"],
         "bridge_overruns": (summary.get("bridge_stats") or {}).get("overruns"),
         "load_average_1m_after": round(load_1m, 2),
+        "cpu_steal_s_during_run": round(steal_after - steal_before, 2) if steal_before is not None and steal_after is not None else None,
         "notes": args.notes,
     }
     out = Path(args.out) if args.out else REPO_ROOT / "benchmarks" / "results" / f"deploy_loop-{machine}-{today:%Y%m%d}.json"

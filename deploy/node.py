@@ -193,6 +193,9 @@ class DeployNode:
         # that by half a state period means it has not arrived yet.
         fresh_after_ns = int(cfg.phase_offset_s * 1e9) + _STATE_PERIOD_NS // 2
         fresh_wait_ns = int(cfg.fresh_state_wait_s * 1e9)
+        # Long-lived set-up objects leave the collector's view: full collections stay short.
+        gc.collect()
+        gc.freeze()
         # Phase-lock the ticks just after a state publication, at least 2 ms from now.
         ref_ns = self._state_phase_ns(first) + int(cfg.phase_offset_s * 1e9)
         now = time.monotonic_ns()
@@ -207,9 +210,6 @@ class DeployNode:
         k = 0
         if self._logger is not None:
             self._logger.event(t0, f"start: {fsm.mode.name.lower()}", LOG_INFO)
-        # Long-lived set-up objects leave the collector's view: full collections stay short.
-        gc.collect()
-        gc.freeze()
         while True:
             deadline = t0 + k * period_ns
             wake = sleep_until(deadline, spin_ns)
