@@ -11,7 +11,8 @@ import pytest
 import torch
 
 from stl_bench.runlog import read_records
-from tests.bench.conftest import TINY_FEEDBACK, TINY_STEPS
+from stl_bench.trainer import Trainer
+from tests.bench.conftest import TINY_FEEDBACK, TINY_STEPS, tiny_config
 from tests.bench.runs import DMC_TASK, METAWORLD_TASK, trained
 
 SUITE_TASKS = [("metaworld", METAWORLD_TASK), ("dmc", DMC_TASK)]
@@ -111,11 +112,15 @@ def test_pbrl_and_sl_phases():
     assert sl.phase_history == [(0, "sl")]
 
 
-def test_seeds_are_batched_and_independent():
-    """Two seeds trained as one batch behave as two different runs (their own envs and networks)."""
-    trainer = trained("metaworld", METAWORLD_TASK, "sac", (0, 1))
-    returns = [read_records(trainer.run_dir, seed, "train")[-1]["true_return"] for seed in (0, 1)]
+def test_seeds_are_batched_and_independent(tmp_path):
+    """Two seeds trained as one batch (one 500-step episode) behave as two runs: their own
+    environments (goals), networks and logs."""
+    trainer = Trainer(tiny_config("metaworld", METAWORLD_TASK, "sac", steps=500), (0, 1), tmp_path, device="cpu", tensorboard=False)
+    trainer.train()
+    trainer.close()
+    returns = [read_records(tmp_path, seed, "train")[-1]["true_return"] for seed in (0, 1)]
     assert returns[0] != returns[1]
+    assert not torch.equal(trainer.replay.obs[0, 0], trainer.replay.obs[1, 0])
     weights = trainer.agent.actor.layers[0].weight
     assert not torch.equal(weights[0], weights[1])
     assert np.isfinite(trainer.replay.reward.numpy()).all()
