@@ -53,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--mistake", type=float, default=0.0, help="teacher label-flip probability (default 0)")
     run.add_argument("--eval-every", type=int, default=10_000, help="steps between evaluations (default 10000)")
     run.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation (default 10)")
-    run.add_argument("--checkpoint-every", type=int, default=10_000, help="steps between checkpoints (default 10000)")
+    run.add_argument("--checkpoint-every", type=int, default=50_000,
+                     help="steps between checkpoints (default 50000; a stop on --time-budget-min always saves one)")
     run.add_argument("--seed-mode", choices=("batched", "sequential"), default="batched",
                      help="batched: all seeds in one process as stacked networks; sequential: one after another")
     run.add_argument("--device", default="auto", help="torch device: auto (CUDA when present), cpu, cuda:0 …")

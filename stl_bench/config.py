@@ -43,7 +43,7 @@ class RunConfig:
     mistake: float = 0.0  # teacher label-flip probability
     eval_every: int = 10_000
     eval_episodes: int = 10
-    checkpoint_every: int = 10_000
+    checkpoint_every: int = 50_000  # also at the end and when a time budget stops the run
     seed_steps: int = -1  # -1: the method's default
     unsupervised_steps: int = -1  # -1: the method's default
     reset_critic_updates: int = -1  # -1: the method's default
