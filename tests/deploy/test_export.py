@@ -149,8 +149,14 @@ class TestBadPolicyFiles:
         self.edit(folder, lambda d: d["observation"].update(obs_dim=48))
         line = one_line_error(cli("deploy", str(folder), "--dry-run", "--duration", "1", "--no-log"))
         assert "does not match this code's observation layout" in line
+        shutil.copy(policy_dir / "policy.json", folder / "policy.json")
+        (folder / "policy.onnx").write_bytes(b"\x08\x07garbage")
+        assert "is corrupted or not ONNX" in one_line_error(cli("deploy", str(folder), "--dry-run", "--duration", "1", "--no-log"))
         (folder / "policy.json").unlink()
         assert "policy sidecar not found" in one_line_error(cli("deploy", str(folder), "--no-log"))
+        (folder / "log.mcap").write_bytes(b"not an mcap file")
+        assert "is not a readable MCAP file" in one_line_error(cli("replay", str(folder / "log.mcap")))
+        assert "log not found" in one_line_error(cli("replay", str(folder / "missing.mcap")))
 
 
 def test_deploy_side_imports_neither_torch_nor_warp(policy_dir):
