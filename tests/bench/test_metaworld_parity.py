@@ -20,9 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("metaworld", reason="install with `pip install --no-deps metaworld==3.1.1` (scripts/setup.sh does)")
-
-from stl_bench.tools.make_metaworld_reference import episodes  # noqa: E402
+from stl_bench.tools.make_metaworld_reference import episodes
 
 REFERENCE = Path(__file__).parent / "data" / "metaworld_reference.json"
 
