@@ -12,7 +12,6 @@ MCAP schema records.
 
 from __future__ import annotations
 
-import dataclasses
 import struct
 from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
@@ -381,12 +380,3 @@ def describe_layout(cls: type[Message]) -> dict[str, Any]:
             for name in cls.dtype.names
         ],
     }
-
-
-def message_fields(msg: Message) -> dict[str, Any]:
-    """Plain-Python view of a message (lists instead of arrays), for JSON channels."""
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(msg):  # type: ignore[arg-type]
-        value = getattr(msg, f.name)
-        out[f.name] = value.tolist() if isinstance(value, np.ndarray) else value
-    return out

@@ -40,17 +40,6 @@ def posture_above_plane(base_pos: np.ndarray, base_rot: np.ndarray, normal: np.n
     )
 
 
-def quat_wxyz_to_rot(quat_wxyz: np.ndarray) -> np.ndarray:
-    w, x, y, z = (float(v) for v in quat_wxyz / np.linalg.norm(quat_wxyz))
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def corner_targets_m(height_m: float, pitch_deg: float) -> np.ndarray:
     """h_j* of the four corners (FR, FL, RR, RL) for a base-height / pitch target."""
     from go1_stl.targets import Target

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from deploy.messages import NodeEvent, NodeMode, SimTruth, Telemetry
+from deploy.messages import NodeMode, SimTruth, Telemetry
 from deploy.replay import read_log
 from deploy.transport import Receiver, open_session, free_port
-from tests.deploy.conftest import RT_PRIORITY, cli, read_json, start_cli, stop, wait_for_line
+from tests.deploy.conftest import RT_PRIORITY, cli, read_json, start_cli, stop
 
 DURATION_S = 6.0
 STATE_HZ, TICK_HZ = 400.0, 50.0
