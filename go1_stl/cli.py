@@ -7,6 +7,10 @@ import importlib
 import sys
 from typing import Sequence
 
+from go1_stl.errors import UserError, loaded_user_error_types
+
+__all__ = ["UserError", "build_parser", "main"]
+
 # name -> module implementing `HELP`, `add_arguments(parser)` and `run(args) -> int`.
 SUBCOMMANDS: dict[str, str] = {
     "train": "go1_stl.commands.train",
@@ -17,22 +21,6 @@ SUBCOMMANDS: dict[str, str] = {
     "deploy": "go1_stl.commands.deploy",
     "replay": "go1_stl.commands.replay",
 }
-
-
-class UserError(Exception):
-    """A mistake in the user's input; reported as one line, without a traceback."""
-
-
-def _user_error_types() -> tuple[type[BaseException], ...]:
-    from go1_stl.observation import LayoutMismatch
-    from go1_stl.targets import TargetError
-    from go1_stl.train.checkpoint import CheckpointError
-    from go1_stl.train.config import TrainConfigError
-    from robots.go1.scenes import RobotModelError
-    from sim.config import EnvConfigError
-
-    return (UserError, RobotModelError, LayoutMismatch, TargetError, TrainConfigError, CheckpointError, EnvConfigError,
-            FileNotFoundError)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,7 +42,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args._run(args) or 0)
-    except _user_error_types() as err:
+    except loaded_user_error_types() as err:
         print(f"go1-stl {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -58,9 +58,17 @@ def overrides_from(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from go1_stl.cli import UserError
+    from go1_stl.targets import resolve_target
+    from go1_stl.train.config import MODES, TrainConfigError
+
+    if not args.resume:  # the common mistakes, before torch and the simulator load
+        resolve_target(args.target, args.height_m, args.pitch_deg, args.slope_deg)
+        if args.mode not in MODES:
+            raise TrainConfigError(f"unknown mode '{args.mode}': accepted modes are {', '.join(MODES)}")
+
     import torch
 
-    from go1_stl.cli import UserError
     from go1_stl.train.config import TrainCfg, resolve_config
     from go1_stl.train.trainer import Trainer, resume_config
 

@@ -264,7 +264,7 @@ class TestBadInput:
 
     def test_cli_prints_one_line(self):
         proc = subprocess.run(
-            [sys.executable, "-m", "go1_stl.cli", "robot", "--scene", "ramp", "--slope-deg", "55"],
+            [sys.executable, "-m", "go1_stl", "robot", "--scene", "ramp", "--slope-deg", "55"],
             capture_output=True, text=True,
         )
         assert proc.returncode == 2

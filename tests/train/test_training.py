@@ -80,16 +80,16 @@ def test_cli_train_export_eval(tmp_path):
     """The commands a user runs, in subprocesses: train (tiny), export, eval."""
     env = {"PATH": "", **__import__("os").environ}
     train = subprocess.run(
-        [sys.executable, "-m", "go1_stl.cli", "train", "--target", "height20", "--preset", "tiny", "--device", "cpu",
+        [sys.executable, "-m", "go1_stl", "train", "--target", "height20", "--preset", "tiny", "--device", "cpu",
          "--log-root", str(tmp_path), "--run-name", "cli", "--quiet", "--no-export"],
         capture_output=True, text=True, env=env, timeout=600,
     )
     assert train.returncode == 0, train.stderr[-2000:]
     run_dir = next((tmp_path / "height20").glob("*_cli"))
-    export = subprocess.run([sys.executable, "-m", "go1_stl.cli", "export", str(run_dir)], capture_output=True, text=True, timeout=300)
+    export = subprocess.run([sys.executable, "-m", "go1_stl", "export", str(run_dir)], capture_output=True, text=True, timeout=300)
     assert export.returncode == 0, export.stderr[-2000:]
     evaluation = subprocess.run(
-        [sys.executable, "-m", "go1_stl.cli", "eval", str(run_dir), "--episodes", "2", "--episode-length-s", "0.5",
+        [sys.executable, "-m", "go1_stl", "eval", str(run_dir), "--episodes", "2", "--episode-length-s", "0.5",
          "--device", "cpu", "--mujoco"], capture_output=True, text=True, timeout=600,
     )
     assert evaluation.returncode == 0, evaluation.stderr[-2000:]
@@ -112,7 +112,7 @@ class TestBadInput:
         ],
     )
     def test_one_line_errors(self, args, message):
-        proc = subprocess.run([sys.executable, "-m", "go1_stl.cli", "train", *args], capture_output=True, text=True, timeout=120)
+        proc = subprocess.run([sys.executable, "-m", "go1_stl", "train", *args], capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2, proc.stderr
         assert message in proc.stderr and proc.stderr.strip().count("\n") == 0, proc.stderr
 
