@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import functools
 import shutil
 import tempfile
@@ -16,6 +17,7 @@ from tests.bench.conftest import tiny_config
 METAWORLD_TASK = "sweep-into"
 DMC_TASK = "walker"
 _ROOT = Path(tempfile.mkdtemp(prefix="stl_bench_tests_"))
+atexit.register(shutil.rmtree, _ROOT, ignore_errors=True)
 
 
 SNAPSHOT_STEP = 1000
