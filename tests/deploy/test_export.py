@@ -19,15 +19,24 @@ from go1_stl.observation import ACTION_DIM, POLICY_OBS_DIM, layout_dict
 from go1_stl.targets import resolve_target
 from robots.go1 import constants as robot
 from tests.deploy.conftest import REPO_ROOT, cli, one_line_error
-from tests.deploy.policies import NormalisedMLP
+from tests.deploy.policies import NormalisedMLP, export_test_policy
 
 
 def random_obs(n: int, seed: int = 3) -> np.ndarray:
     return (np.random.default_rng(seed).standard_normal((n, POLICY_OBS_DIM)) * 2.0).astype(np.float32)
 
 
+@pytest.fixture(scope="module")
+def mlp_policy_dir(tmp_path_factory):
+    """A known torch policy (NormalisedMLP, seed 0) exported, to compare the files against."""
+    out = tmp_path_factory.mktemp("mlp_policy")
+    export_test_policy(out)
+    return out
+
+
 class TestExportedFiles:
-    def test_onnx_matches_torch_on_random_observations(self, policy_dir):
+    def test_onnx_matches_torch_on_random_observations(self, mlp_policy_dir):
+        policy_dir = mlp_policy_dir
         torch_policy = NormalisedMLP(seed=0)
         obs = random_obs(100)
         with torch.no_grad():
@@ -46,7 +55,8 @@ class TestExportedFiles:
         model = onnx.load(str(policy_dir / "policy.onnx"))
         assert max(op.version for op in model.opset_import if op.domain in ("", "ai.onnx")) >= 17
 
-    def test_torchscript_matches(self, policy_dir):
+    def test_torchscript_matches(self, mlp_policy_dir):
+        policy_dir = mlp_policy_dir
         scripted = torch.jit.load(str(policy_dir / "policy.pt"))
         obs = torch.from_numpy(random_obs(10))
         with torch.no_grad():
