@@ -7,14 +7,11 @@ The forward speed for the fitness function comes from the task's own physics acc
 
 from __future__ import annotations
 
-import os
+import warnings
 from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
-
-# No window is ever opened; keep dm_control from probing for an X display.
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 EPISODE_STEPS = 1000
 
@@ -62,7 +59,10 @@ class DMCTask:
     def __init__(self, task: str, seed: int) -> None:
         if task not in DMC_TASKS:
             raise ValueError(f"unknown DMControl task {task!r}; valid tasks are {sorted(DMC_TASKS)}")
-        from dm_control import suite
+        with warnings.catch_warnings():
+            # dm_control probes GLFW for rendering at import; no window is ever opened here.
+            warnings.filterwarnings("ignore", message=".*DISPLAY environment variable is missing")
+            from dm_control import suite
 
         self.task = task
         self.spec = DMC_TASKS[task]
