@@ -84,7 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _resolve_run_config(args: argparse.Namespace):
+    from stl_bench.algorithms import algorithm_spec
     from stl_bench.config import RunConfig, apply_overrides
+    from stl_bench.reward_learning import core_config
 
     try:
         cfg = RunConfig(
@@ -98,7 +100,10 @@ def _resolve_run_config(args: argparse.Namespace):
             eval_episodes=args.eval_episodes,
             checkpoint_every=args.checkpoint_every,
         ).resolved()
-        return apply_overrides(cfg, args.overrides)
+        cfg = apply_overrides(cfg, args.overrides)
+        if algorithm_spec(cfg.algo).learned_reward:
+            core_config(cfg, seed=0)  # the STL-PbRL core validates its settings (e.g. selection scheme)
+        return cfg
     except ValueError as err:
         raise UserError(str(err)) from err
 

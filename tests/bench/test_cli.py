@@ -32,12 +32,14 @@ def test_list_shows_tasks_fitness_and_methods():
         (["--suite", "dmc", "--task", "walker", "--algo", "pebble", "--mistake", "2"], "mistake must be in [0, 1]"),
         (["--suite", "dmc", "--task", "walker", "--algo", "sac", "--set", "sac.bogus=1"], "valid keys of sac are"),
         (["--suite", "dmc", "--task", "walker", "--algo", "sac", "--eval-every", "1500"], "multiple of the 1000-step episode"),
+        (["--suite", "dmc", "--task", "walker", "--algo", "pebble", "--set", "reward_learning.selection=best"], "scheme must be one of"),
     ],
 )
 def test_bad_input_is_one_line(args, message, tmp_path, capsys):
     assert main(["run", *args, "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and message in err and err.startswith("stl-bench run: error:")
+    assert not any(tmp_path.iterdir())  # nothing was created for a rejected run
 
 
 def test_run_stops_on_time_budget_and_resumes(tmp_path, capsys):
