@@ -48,7 +48,7 @@ def tiny_config(suite: str, task: str, algo: str, steps: int = TINY_STEPS, extra
     return apply_overrides(cfg, [*TINY_OVERRIDES, *unsupervised, *extra])
 
 
-@pytest.fixture(autouse=True, scope="session")
+@pytest.fixture(autouse=True, scope="module")
 def _one_torch_thread():
     previous = torch.get_num_threads()
     torch.set_num_threads(1)
