@@ -49,3 +49,29 @@ def test_welch_needs_two_seeds_and_known_methods(tmp_path):
         build_report(runs, tmp_path, welch=("mrn", "sac"))
     with pytest.raises(ReportError, match="not a run directory"):
         build_report([tmp_path], tmp_path)
+
+
+def test_welch_line_in_report_for_two_seeded_methods(tmp_path):
+    """Two methods with 4 seeds each, logged by the real run logger: the report carries the test."""
+    import json
+
+    from stl_bench.config import RunConfig
+    from stl_bench.runlog import RunLogger
+
+    finals = {"pebble": [10.0, 20.0, 30.0, 40.0], "stl-pebble": [60.0, 70.0, 80.0, 100.0]}
+    runs = []
+    for algo, values in finals.items():
+        run_dir = tmp_path / algo
+        cfg = RunConfig(suite="metaworld", task="door-open", algo=algo, feedback=100).resolved()
+        run_dir.mkdir()
+        (run_dir / "config.json").write_text(json.dumps({"config": cfg.to_dict(), "seeds": [0, 1, 2, 3]}))
+        logger = RunLogger(run_dir, [0, 1, 2, 3], resume_step=None, tensorboard=False)
+        for seed, value in enumerate(values):
+            for step, scale in ((10_000, 0.5), (20_000, 1.0)):
+                logger.log(seed, step, "eval", {"success_rate": value * scale, "fitness": 0.0, "true_return": 0.0})
+        logger.close()
+        runs.append(run_dir)
+    markdown = build_report(runs, tmp_path / "report", welch=("stl-pebble", "pebble"))
+    t, p = welch_t_test(finals["stl-pebble"], finals["pebble"])
+    assert f"Welch's t-test on door-open, stl-pebble vs pebble: t = {t:.2f}, p = {p:.3g} (significant at 0.05)" in markdown
+    assert "77.50 ± 17.08 (n=4, 20000 steps)" in markdown  # mean and sample std of the final values
