@@ -1,0 +1,465 @@
+"""Go1Env configuration: nested dataclasses, strict dotted overrides and one-line validation errors.
+
+Every field has a documented default. `apply_overrides(cfg, {"sim.decimation": 4})` returns a new,
+validated config; a misspelled key, a range with low > high, a non-positive world count or a device
+this machine does not have raise `EnvConfigError` (one line, naming the key and what is accepted).
+The dataclasses use slots, so a typo in attribute assignment (`cfg.sim.decimaton = 2`) fails too.
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+from robots.go1 import constants as robot
+from robots.go1.scenes import MAX_SLOPE_DEG
+
+
+class EnvConfigError(ValueError):
+    """A bad environment configuration; the message is one line meant for the user."""
+
+
+RAND_MODES: tuple[str, ...] = ("off", "startup", "reset", "interval")
+INIT_POSES: tuple[str, ...] = ("settled", "home")
+MAX_LATENCY_STEPS = 10
+
+
+@dataclass(slots=True)
+class SimCfg:
+    """Physics (MuJoCo Warp) settings."""
+
+    timestep_s: float = 0.005
+    """Physics step. timestep_s * decimation must equal the 50 Hz control period (0.02 s)."""
+    decimation: int = 4
+    """Physics steps per policy step; the joint PD (position actuators) runs every physics step."""
+    iterations: int = 10
+    """Newton solver iterations (upper bound; worlds stop early once converged)."""
+    ls_iterations: int = 20
+    """Line-search iterations per solver iteration."""
+    nconmax: int = 12
+    """Contacts allocated per world (pooled over all worlds; a standing Go1 has 4, a fallen one up to ~20)."""
+    njmax: int = 72
+    """Constraint rows allocated per world (3 per elliptic contact + 12 joint friction-loss + limits)."""
+    cuda_graph: bool = True
+    """On CUDA, capture the step as CUDA graphs (off: run eagerly, for debugging)."""
+    torch_compile: bool = False
+    """On CUDA, fuse the torch parts with torch.compile before capturing them (experimental)."""
+    contact_force_threshold_n: float = 1.0
+    """A foot (or another link) is 'in contact' when its normal contact force exceeds this."""
+
+
+@dataclass(slots=True)
+class InitCfg:
+    """Initial state of a world after a reset (expressed in the world's ground frame)."""
+
+    pose: str = "settled"
+    """'home': the home keyframe (feet just touching, joints at the default pose); 'settled': the home
+    pose after 1 s of standing on flat ground under the default PD (joints sagged ~0.05 rad, trunk ~3 cm
+    lower), so a reset does not start with a drop."""
+    yaw_range_rad: tuple[float, float] = (-math.pi, math.pi)
+    """Heading of the robot relative to the slope's uphill direction (+x)."""
+    roll_pitch_noise_rad: float = 0.05
+    """Uniform half-width of extra roll and pitch."""
+    joint_pos_noise_rad: float = 0.05
+    """Uniform half-width added to each joint angle."""
+    base_lin_vel_noise_m_s: float = 0.1
+    """Uniform half-width of each initial base linear velocity component."""
+    base_ang_vel_noise_rad_s: float = 0.1
+    """Uniform half-width of each initial base angular velocity component."""
+    base_height_offset_m: float = 0.0
+    """Added to the spawn height."""
+
+
+@dataclass(slots=True)
+class CommandsCfg:
+    """Velocity commands (body frame), resampled per world on a timer."""
+
+    lin_vel_x_m_s: tuple[float, float] = (-1.0, 1.0)
+    lin_vel_y_m_s: tuple[float, float] = (-0.5, 0.5)
+    ang_vel_z_rad_s: tuple[float, float] = (-1.0, 1.0)
+    resampling_time_s: tuple[float, float] = (10.0, 10.0)
+    """A world draws new commands after a time drawn from this range (and on reset)."""
+    standing_probability: float = 0.1
+    """Probability that a drawn command is zero (stand still)."""
+
+
+@dataclass(slots=True)
+class TerminationsCfg:
+    """When a world is reset (besides its time limit)."""
+
+    base_contact: bool = True
+    """Terminate when the trunk touches the ground."""
+    max_tilt_deg: float = 60.0
+    """Terminate when the trunk's z axis is further than this from the local ground normal."""
+    min_base_height_m: float = 0.10
+    """Terminate when the trunk origin is lower than this above the local ground (0 disables)."""
+
+
+def default_reward_weights() -> dict[str, float]:
+    """Weights of a plain velocity-tracking task (per second: the reward is sum(w * term) * dt)."""
+    return {
+        "track_lin_vel_xy_exp": 1.0,
+        "track_ang_vel_z_exp": 0.5,
+        "alive": 0.0,
+        "termination": -10.0,
+        "lin_vel_z_l2": -2.0,
+        "ang_vel_xy_l2": -0.05,
+        "torques_l2": -1.0e-4,
+        "joint_acc_l2": -2.5e-7,
+        "action_rate_l2": -0.01,
+        "joint_pos_limits_l1": -10.0,
+        "feet_air_time": 1.0,
+        "collisions": -1.0,
+        "base_height_l2": 0.0,
+        "orientation_l2": 1.0,
+        "corner_height_error_m": 0.0,
+    }
+
+
+@dataclass(slots=True)
+class RewardsCfg:
+    """Reward terms (functions in `sim.rewards`) and their weights."""
+
+    weights: dict[str, float] = field(default_factory=default_reward_weights)
+    """name -> weight; the step reward is sum(weight * term) * dt. Unknown names are an error."""
+    compute_all: bool = True
+    """Compute every term each step, also those of weight 0, so `env.reward_terms[name]` always holds
+    the current value (False: only terms with a non-zero weight; a little faster)."""
+    tracking_sigma: float = 0.25
+    """Width of the exp velocity-tracking kernels: exp(-err^2 / sigma^2)."""
+    feet_air_time_threshold_s: float = 0.5
+    soft_joint_pos_limit: float = 0.9
+    """Fraction of each joint's range inside which joint_pos_limits_l1 is zero."""
+
+
+def _item(lo: float, hi: float, mode: str, interval_s: tuple[float, float] = (5.0, 10.0)) -> Any:
+    return field(default_factory=lambda: RandItem((lo, hi), mode, interval_s))
+
+
+@dataclass(slots=True)
+class RandItem:
+    """One randomised quantity: sampled uniformly from `range` per world, when `mode` says."""
+
+    range: tuple[float, float]
+    mode: str = "reset"
+    """'off' (nominal value), 'startup' (once), 'reset' (at each reset of the world), 'interval'
+    (every `interval_s` per world)."""
+    interval_s: tuple[float, float] = (5.0, 10.0)
+
+
+@dataclass(slots=True)
+class RandomizationCfg:
+    """Domain randomisation, per world (see `sim.randomization` for what each item edits)."""
+
+    enabled: bool = True
+    """Master switch: False treats every item as 'off'."""
+    friction: RandItem = _item(0.3, 1.25, "reset")
+    """Sliding friction of the feet (feet have contact priority: their friction is the contact's)."""
+    added_mass_kg: RandItem = _item(-1.0, 2.0, "startup")
+    """Mass added to the trunk (inertia scaled along)."""
+    com_offset_m: RandItem = _item(-0.03, 0.03, "startup")
+    """Trunk centre-of-mass shift, each of x, y, z."""
+    link_mass_scale: RandItem = _item(0.9, 1.1, "startup")
+    """Scale of the leg links' masses and inertias (one scale per world)."""
+    kp_scale: RandItem = _item(0.9, 1.1, "reset")
+    kd_scale: RandItem = _item(0.9, 1.1, "reset")
+    motor_strength: RandItem = _item(0.9, 1.1, "reset")
+    """Scales the whole PD torque and the torque limit."""
+    armature_scale: RandItem = _item(0.9, 1.1, "startup")
+    damping_scale: RandItem = _item(0.8, 1.2, "startup")
+    frictionloss_scale: RandItem = _item(0.8, 1.2, "startup")
+    latency_steps: RandItem = _item(0, 1, "reset")
+    """Action delay in whole control periods (integers, inclusive range)."""
+    push_velocity_m_s: RandItem = _item(0.0, 0.5, "interval", (3.0, 6.0))
+    """Horizontal velocity kick (speed drawn from the range, random direction); 'interval' or 'off'."""
+
+
+@dataclass(slots=True)
+class TerrainCfg:
+    """Per-world ground slope. The ground stays a flat plane; each world's gravity is tilted by its
+    slope angle, so the world frame is the local ground frame (uphill = +x)."""
+
+    slope_deg_range: tuple[float, float] = (0.0, 30.0)
+    """A world draws its slope from [low, min(high, its curriculum max)] at each reset."""
+    curriculum: bool = True
+    """Start every world at `initial_max_slope_deg`; the trainer raises it (`env.raise_max_slope`)."""
+    initial_max_slope_deg: float = 0.0
+
+
+@dataclass(slots=True)
+class NoiseCfg:
+    """Uniform observation noise on the policy group, half-widths `go1_stl.observation.OBS_NOISE`."""
+
+    enabled: bool = True
+    level: float = 1.0
+    """Multiplies OBS_NOISE."""
+
+
+@dataclass(slots=True)
+class TargetCfg:
+    """Posture target used by the teacher / fitness terms (relative to the local ground)."""
+
+    height_m: float = 0.20
+    """Trunk-origin height above the local ground."""
+    pitch_rad: float = 0.0
+    """Trunk pitch relative to the ground, positive nose up (front corners higher):
+    target corner heights h_j* = height_m + x_j sin(pitch_rad)."""
+
+
+@dataclass(slots=True)
+class Go1EnvCfg:
+    """Everything `Go1Env` needs."""
+
+    num_envs: int = 4096
+    device: str = "cuda:0"
+    seed: int = 0
+    episode_length_s: float = 20.0
+    sim: SimCfg = field(default_factory=SimCfg)
+    init: InitCfg = field(default_factory=InitCfg)
+    commands: CommandsCfg = field(default_factory=CommandsCfg)
+    terminations: TerminationsCfg = field(default_factory=TerminationsCfg)
+    rewards: RewardsCfg = field(default_factory=RewardsCfg)
+    randomization: RandomizationCfg = field(default_factory=RandomizationCfg)
+    terrain: TerrainCfg = field(default_factory=TerrainCfg)
+    noise: NoiseCfg = field(default_factory=NoiseCfg)
+    target: TargetCfg = field(default_factory=TargetCfg)
+
+
+# ---------------------------------------------------------------------------------------------
+# Overrides
+
+
+def apply_overrides(cfg: Go1EnvCfg, overrides: Mapping[str, Any]) -> Go1EnvCfg:
+    """A validated copy of `cfg` with dotted-key overrides applied, e.g.
+    {"sim.decimation": 4, "randomization.friction.range": (0.5, 1.0), "rewards.weights.alive": 0.5}.
+    String values (from a command line) are parsed as Python literals where the field is not a string."""
+    out = copy.deepcopy(cfg)
+    for key, value in overrides.items():
+        _set_dotted(out, key, value)
+    validate(out)
+    return out
+
+
+def _set_dotted(root: Any, key: str, value: Any) -> None:
+    parts = key.split(".")
+    node, path = root, []
+    for i, part in enumerate(parts):
+        path.append(part)
+        where = ".".join(path[:-1]) or "the top level"
+        if isinstance(node, dict):  # rewards.weights.<name>
+            if i != len(parts) - 1:
+                raise EnvConfigError(f"config key '{key}' goes below '{'.'.join(path)}', which has no fields")
+            from sim.rewards import TERM_NAMES  # local: rewards imports torch only
+
+            if part not in TERM_NAMES:
+                raise EnvConfigError(f"unknown reward term '{part}' in '{key}': valid names are {', '.join(TERM_NAMES)}")
+            node[part] = _coerce(key, value, float)
+            return
+        names = [f.name for f in dataclasses.fields(node)]
+        if part not in names:
+            raise EnvConfigError(f"unknown config key '{key}': valid keys at {where} are {', '.join(names)}")
+        if i == len(parts) - 1:
+            ftype = {f.name: f.type for f in dataclasses.fields(node)}[part]
+            setattr(node, part, _coerce(key, value, ftype))
+            return
+        node = getattr(node, part)
+        if not dataclasses.is_dataclass(node) and not isinstance(node, dict):
+            raise EnvConfigError(f"config key '{key}' goes below '{'.'.join(path)}', which has no fields")
+
+
+def _coerce(key: str, value: Any, ftype: Any) -> Any:
+    ftype = ftype if isinstance(ftype, str) else getattr(ftype, "__name__", str(ftype))
+    ftype = ftype.replace("typing.", "")
+    if ftype == "str":
+        if not isinstance(value, str):
+            raise EnvConfigError(f"config key '{key}' takes a string, got {value!r}")
+        return value
+    if isinstance(value, str):
+        text = value.strip()
+        if ftype == "bool" and text.lower() in ("true", "false", "1", "0", "yes", "no"):
+            return text.lower() in ("true", "1", "yes")
+        try:
+            value = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            raise EnvConfigError(f"config key '{key}' takes a {ftype}, got {text!r}") from None
+    if ftype == "bool":
+        if not isinstance(value, bool):
+            raise EnvConfigError(f"config key '{key}' takes true or false, got {value!r}")
+        return value
+    if ftype == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise EnvConfigError(f"config key '{key}' takes an integer, got {value!r}")
+        return value
+    if ftype in ("float", "float | int"):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise EnvConfigError(f"config key '{key}' takes a number, got {value!r}")
+        return float(value)
+    if ftype.startswith("tuple"):
+        if not isinstance(value, (list, tuple)) or len(value) != 2 or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in value
+        ):
+            raise EnvConfigError(f"config key '{key}' takes a (low, high) pair of numbers, got {value!r}")
+        return (float(value[0]), float(value[1]))
+    if ftype.startswith("dict"):
+        if not isinstance(value, dict):
+            raise EnvConfigError(f"config key '{key}' takes a mapping name -> weight, got {value!r}")
+        return {str(k): _coerce(f"{key}.{k}", v, float) for k, v in value.items()}
+    if ftype == "RandItem":
+        if isinstance(value, RandItem):
+            return value
+        raise EnvConfigError(f"config key '{key}' is a group: set '{key}.range', '{key}.mode' or '{key}.interval_s'")
+    raise EnvConfigError(f"config key '{key}' is a group of settings, not a value")
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation
+
+
+def _range(key: str, pair: Any, lo_bound: float | None = None, hi_bound: float | None = None) -> None:
+    if not isinstance(pair, (tuple, list)) or len(pair) != 2:
+        raise EnvConfigError(f"{key} must be a (low, high) pair, got {pair!r}")
+    lo, hi = pair
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in pair):
+        raise EnvConfigError(f"{key} must hold two finite numbers, got {pair!r}")
+    if lo > hi:
+        raise EnvConfigError(f"{key} has low {lo:g} > high {hi:g}: accepted ranges have low <= high")
+    if lo_bound is not None and lo < lo_bound or hi_bound is not None and hi > hi_bound:
+        bounds = f"[{'-inf' if lo_bound is None else f'{lo_bound:g}'}, {'inf' if hi_bound is None else f'{hi_bound:g}'}]"
+        raise EnvConfigError(f"{key} = ({lo:g}, {hi:g}) is out of bounds: accepted values lie in {bounds}")
+
+
+def _positive(key: str, value: Any, allow_zero: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value < 0 or (value == 0 and not allow_zero):
+        what = "a number >= 0" if allow_zero else "a number > 0"
+        raise EnvConfigError(f"{key} = {value!r}: accepted values are {what}")
+
+
+def _int_at_least(key: str, value: Any, low: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise EnvConfigError(f"{key} = {value!r}: accepted values are integers >= {low}")
+
+
+def _choice(key: str, value: Any, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise EnvConfigError(f"{key} = {value!r}: accepted values are {', '.join(choices)}")
+
+
+def available_devices() -> list[str]:
+    import torch
+
+    out = ["cpu"]
+    if torch.cuda.is_available():
+        out += [f"cuda:{i}" for i in range(torch.cuda.device_count())]
+    return out
+
+
+def validate(cfg: Go1EnvCfg) -> None:
+    """Raise EnvConfigError (one line) on the first bad value."""
+    if not isinstance(cfg, Go1EnvCfg):
+        raise EnvConfigError(f"expected a Go1EnvCfg, got {type(cfg).__name__}")
+    _int_at_least("num_envs", cfg.num_envs, 1)
+    devices = available_devices()
+    device = "cuda:0" if cfg.device == "cuda" else cfg.device
+    if device not in devices:
+        raise EnvConfigError(f"device '{cfg.device}' is not available here: accepted values are {', '.join(devices)}")
+    _int_at_least("seed", cfg.seed, 0)
+    _positive("episode_length_s", cfg.episode_length_s)
+
+    s = cfg.sim
+    _positive("sim.timestep_s", s.timestep_s)
+    _int_at_least("sim.decimation", s.decimation, 1)
+    if abs(s.timestep_s * s.decimation - robot.CONTROL_DT_S) > 1e-9:
+        raise EnvConfigError(
+            f"sim.timestep_s ({s.timestep_s:g}) x sim.decimation ({s.decimation}) = {s.timestep_s * s.decimation:g} s: "
+            f"accepted values give the {robot.CONTROL_RATE_HZ:g} Hz control period {robot.CONTROL_DT_S:g} s"
+        )
+    _int_at_least("sim.iterations", s.iterations, 1)
+    _int_at_least("sim.ls_iterations", s.ls_iterations, 1)
+    _int_at_least("sim.nconmax", s.nconmax, 1)
+    _int_at_least("sim.njmax", s.njmax, 1)
+    _positive("sim.contact_force_threshold_n", s.contact_force_threshold_n, allow_zero=True)
+
+    i = cfg.init
+    _choice("init.pose", i.pose, INIT_POSES)
+    _range("init.yaw_range_rad", i.yaw_range_rad, -2 * math.pi, 2 * math.pi)
+    for name in ("roll_pitch_noise_rad", "joint_pos_noise_rad", "base_lin_vel_noise_m_s", "base_ang_vel_noise_rad_s"):
+        _positive(f"init.{name}", getattr(i, name), allow_zero=True)
+    if not isinstance(i.base_height_offset_m, (int, float)) or abs(i.base_height_offset_m) > 0.2:
+        raise EnvConfigError(f"init.base_height_offset_m = {i.base_height_offset_m!r}: accepted values lie in [-0.2, 0.2]")
+
+    c = cfg.commands
+    _range("commands.lin_vel_x_m_s", c.lin_vel_x_m_s)
+    _range("commands.lin_vel_y_m_s", c.lin_vel_y_m_s)
+    _range("commands.ang_vel_z_rad_s", c.ang_vel_z_rad_s)
+    _range("commands.resampling_time_s", c.resampling_time_s, 1e-6)
+    if not (isinstance(c.standing_probability, (int, float)) and 0.0 <= c.standing_probability <= 1.0):
+        raise EnvConfigError(f"commands.standing_probability = {c.standing_probability!r}: accepted values lie in [0, 1]")
+
+    t = cfg.terminations
+    if not (isinstance(t.max_tilt_deg, (int, float)) and 0.0 < t.max_tilt_deg <= 180.0):
+        raise EnvConfigError(f"terminations.max_tilt_deg = {t.max_tilt_deg!r}: accepted values lie in (0, 180]")
+    _positive("terminations.min_base_height_m", t.min_base_height_m, allow_zero=True)
+
+    r = cfg.rewards
+    from sim.rewards import TERM_NAMES
+
+    if not isinstance(r.weights, dict):
+        raise EnvConfigError(f"rewards.weights must be a mapping name -> weight, got {type(r.weights).__name__}")
+    for name, weight in r.weights.items():
+        if name not in TERM_NAMES:
+            raise EnvConfigError(f"unknown reward term '{name}' in rewards.weights: valid names are {', '.join(TERM_NAMES)}")
+        if isinstance(weight, bool) or not isinstance(weight, (int, float)) or not math.isfinite(weight):
+            raise EnvConfigError(f"rewards.weights.{name} = {weight!r}: accepted values are finite numbers")
+    _positive("rewards.tracking_sigma", r.tracking_sigma)
+    _positive("rewards.feet_air_time_threshold_s", r.feet_air_time_threshold_s, allow_zero=True)
+    if not (isinstance(r.soft_joint_pos_limit, (int, float)) and 0.0 < r.soft_joint_pos_limit <= 1.0):
+        raise EnvConfigError(f"rewards.soft_joint_pos_limit = {r.soft_joint_pos_limit!r}: accepted values lie in (0, 1]")
+
+    d = cfg.randomization
+    bounds = {
+        "friction": (0.01, 5.0),
+        "added_mass_kg": (-0.5 * robot.TRUNK_MASS_KG, 10.0),
+        "com_offset_m": (-0.1, 0.1),
+        "link_mass_scale": (0.1, 10.0),
+        "kp_scale": (0.01, 10.0),
+        "kd_scale": (0.0, 10.0),
+        "motor_strength": (0.01, 10.0),
+        "armature_scale": (0.0, 10.0),
+        "damping_scale": (0.0, 10.0),
+        "frictionloss_scale": (0.0, 10.0),
+        "latency_steps": (0, MAX_LATENCY_STEPS),
+        "push_velocity_m_s": (0.0, 10.0),
+    }
+    for name, (lo, hi) in bounds.items():
+        item = getattr(d, name)
+        key = f"randomization.{name}"
+        if not isinstance(item, RandItem):
+            raise EnvConfigError(f"{key} must be a RandItem, got {type(item).__name__}")
+        _choice(f"{key}.mode", item.mode, RAND_MODES)
+        _range(f"{key}.range", item.range, lo, hi)
+        _range(f"{key}.interval_s", item.interval_s, 0.02)
+    for v in d.latency_steps.range:
+        if float(v) != int(v):
+            raise EnvConfigError(f"randomization.latency_steps.range = {d.latency_steps.range!r}: accepted values are whole numbers")
+    if d.push_velocity_m_s.mode not in ("off", "interval"):
+        raise EnvConfigError(f"randomization.push_velocity_m_s.mode = {d.push_velocity_m_s.mode!r}: accepted values are off, interval")
+
+    g = cfg.terrain
+    _range("terrain.slope_deg_range", g.slope_deg_range, 0.0, MAX_SLOPE_DEG)
+    if not (isinstance(g.initial_max_slope_deg, (int, float)) and 0.0 <= g.initial_max_slope_deg <= MAX_SLOPE_DEG):
+        raise EnvConfigError(f"terrain.initial_max_slope_deg = {g.initial_max_slope_deg!r}: accepted values lie in [0, {MAX_SLOPE_DEG:g}]")
+
+    _positive("noise.level", cfg.noise.level, allow_zero=True)
+    if not (isinstance(cfg.target.height_m, (int, float)) and 0.05 <= cfg.target.height_m <= 0.5):
+        raise EnvConfigError(f"target.height_m = {cfg.target.height_m!r}: accepted values lie in [0.05, 0.5]")
+    if not (isinstance(cfg.target.pitch_rad, (int, float)) and abs(cfg.target.pitch_rad) <= math.pi / 2):
+        raise EnvConfigError(f"target.pitch_rad = {cfg.target.pitch_rad!r}: accepted values lie in [-pi/2, pi/2]")
+    for name in ("sim", "init", "commands", "terminations", "rewards", "randomization", "terrain", "noise", "target"):
+        for f in dataclasses.fields(getattr(cfg, name)):
+            if f.type == "bool" and not isinstance(getattr(getattr(cfg, name), f.name), bool):
+                raise EnvConfigError(f"{name}.{f.name} = {getattr(getattr(cfg, name), f.name)!r}: accepted values are true, false")

@@ -1,0 +1,47 @@
+"""Go1Env on CUDA (skipped without a GPU): the captured graphs compute what the eager code does,
+and rsl-rl trains on it."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from sim import Go1Env, Go1EnvCfg, apply_overrides
+from tests.sim.test_env import QUIET
+
+pytestmark = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")
+
+
+def test_cuda_graphs_match_eager_execution():
+    base = QUIET | {"device": "cuda:0", "num_envs": 64, "terrain.slope_deg_range": (20.0, 20.0)}
+    graphed = Go1Env(apply_overrides(Go1EnvCfg(), base), verbose=False)
+    eager = Go1Env(apply_overrides(Go1EnvCfg(), base | {"sim.cuda_graph": False}), verbose=False)
+    assert graphed._use_graphs and not eager._use_graphs
+    gen = torch.Generator(device="cuda").manual_seed(0)
+    for _ in range(25):
+        action = 0.3 * torch.randn(64, 12, device="cuda", generator=gen)
+        obs_g, rew_g, done_g, _ = graphed.step(action)
+        obs_e, rew_e, done_e, _ = eager.step(action)
+        torch.testing.assert_close(obs_g["policy"], obs_e["policy"], rtol=0, atol=2e-3)
+        torch.testing.assert_close(obs_g["critic"], obs_e["critic"], rtol=0, atol=2e-3)
+        torch.testing.assert_close(rew_g, rew_e, rtol=0, atol=1e-3)
+        assert torch.equal(done_g, done_e)
+    torch.testing.assert_close(graphed.base_height_m, eager.base_height_m, rtol=0, atol=1e-3)
+
+
+def test_rsl_rl_learns_on_cuda(tmp_path):
+    from rsl_rl.runners import OnPolicyRunner
+
+    env = Go1Env(apply_overrides(Go1EnvCfg(), {"num_envs": 512, "device": "cuda:0"}), verbose=False)
+    train_cfg = {
+        "num_steps_per_env": 24,
+        "save_interval": 50,
+        "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+        "algorithm": {"class_name": "PPO", "num_learning_epochs": 2, "num_mini_batches": 4},
+        "actor": {"class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu",
+                  "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": 1.0}},
+        "critic": {"class_name": "MLPModel", "hidden_dims": [128, 128], "activation": "elu"},
+    }
+    runner = OnPolicyRunner(env, train_cfg, log_dir=str(tmp_path), device="cuda:0")
+    runner.learn(num_learning_iterations=3)
+    assert runner.current_learning_iteration == 2
