@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import math
+import os
+import sys
 from pathlib import Path
 
 HELP = "train a Go1 policy with STL-PbRL (PPO + learned preference reward) for a posture target"
@@ -34,6 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override any config field, e.g. --set ppo.learning_rate=5e-4 --set env.sim.iterations=8")
     parser.add_argument("--max-wall-s", type=float, default=None,
                         help="stop after this many seconds (checkpoint saved; continue with --resume)")
+    parser.add_argument("--gpus", type=int, default=None, metavar="N",
+                        help="train on N GPUs of this host: one process per GPU under torchrun, --num-envs worlds each, "
+                             "one shared reward model and a global feedback budget (docs/multi_gpu.md)")
     parser.add_argument("--no-export", action="store_true", help="skip the ONNX export at the end")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or tables")
 
@@ -62,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
     from go1_stl.targets import resolve_target
     from go1_stl.train.config import MODES, TrainConfigError
 
+    if args.gpus is not None and "WORLD_SIZE" in os.environ:
+        raise UserError("--gpus starts its own torchrun processes: leave it out when launching with torchrun")
     if not args.resume:  # the common mistakes, before torch and the simulator load
         resolve_target(args.target, args.height_m, args.pitch_deg, args.slope_deg)
         if args.mode not in MODES:
@@ -69,13 +76,19 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
+    from go1_stl.train import distributed
     from go1_stl.train.config import TrainCfg, resolve_config
-    from go1_stl.train.trainer import Trainer, resume_config
+    from go1_stl.train.trainer import RM_MODES, Trainer, check_resume_world, resume_config, stl_cfg
 
+    if args.gpus is not None:
+        distributed.check_gpus(args.gpus, torch.cuda.device_count())
+    world = distributed.World.from_env()
+    # One voice: rank 0 of a multi-process run (a --gpus parent leaves the talking to it).
+    say = print if world.is_main and args.gpus is None else (lambda *_: None)
     if args.resume:
         overrides = {k: v for k, v in (("iterations", args.iterations), ("device", args.device)) if v is not None}
         cfg, state, run_dir = resume_config(Path(args.resume), overrides)
-        print(f"resuming {run_dir} at iteration {state['iteration']} of {cfg.iterations}")
+        say(f"resuming {run_dir} at iteration {state['iteration']} of {cfg.iterations}")
     else:
         overrides = overrides_from(args)
         cfg = resolve_config(TrainCfg(), overrides, torch.cuda.is_available())
@@ -83,18 +96,35 @@ def run(args: argparse.Namespace) -> int:
         stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         run_dir = Path(cfg.log_root) / cfg.target / (stamp + (f"_{cfg.run_name}" if cfg.run_name else ""))
         if args.preset == "auto" and cfg.preset == "cpu":
-            print(f"no CUDA GPU found: running the small CPU preset ({cfg.num_envs} worlds, {cfg.iterations} "
-                  f"iterations, {cfg.feedback.budget} labels; a few minutes). On a GPU the same command trains "
-                  "the full preset (4096 worlds, 1500 iterations, 1000 labels).")
+            say(f"no CUDA GPU found: running the small CPU preset ({cfg.num_envs} worlds, {cfg.iterations} "
+                f"iterations, {cfg.feedback.budget} labels; a few minutes). On a GPU the same command trains "
+                "the full preset (4096 worlds, 1500 iterations, 1000 labels).")
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
         raise UserError(f"device '{cfg.device}' is not available here: use --device cpu")
+    processes = args.gpus if args.gpus is not None else world.size
+    if state is not None:
+        check_resume_world(state, processes)
+    if cfg.mode in RM_MODES and processes > 1:  # the feedback budget and SL batches must split over the ranks
+        distributed.rank_stl_cfg(stl_cfg(cfg, max_episode_steps=cfg.feedback.segment_length), 0, processes)
+    if args.gpus is not None:
+        if not cfg.device.startswith("cuda"):
+            raise UserError(f"--gpus trains on CUDA GPUs, not on device '{cfg.device}': leave --device out, or "
+                            "launch CPU processes with torchrun (docs/multi_gpu.md)")
+        del state  # the children load the checkpoint themselves
+        return distributed.relaunch(sys.argv[1:], args.gpus)
+
     trainer = Trainer(cfg, run_dir, resume_state=state, verbose=not args.quiet)
-    print(f"run folder: {run_dir}")
-    clock = trainer.learn(time_budget_s=args.max_wall_s)
+    try:
+        say(f"run folder: {trainer.run_dir}" + (f" ({world.size} processes)" if world.size > 1 else ""))
+        clock = trainer.learn(time_budget_s=args.max_wall_s)
+    finally:
+        trainer.world.close()
+    if not world.is_main:
+        return 0
     last = clock.history[-1] if clock.history else {}
     if clock.iteration < cfg.iterations:
         print(f"stopped at iteration {clock.iteration} of {cfg.iterations} (--max-wall-s); continue with "
-              f"`go1-stl train --resume {run_dir}`")
+              f"`go1-stl train --resume {trainer.run_dir}`" + (f" --gpus {world.size}" if world.size > 1 else ""))
         return 0
     print(f"done: {clock.iteration} iterations, {clock.env_steps} env steps in {clock.wall_s:.0f} s; "
           f"corner error E {last.get('corner_error_cm', math.nan):.2f} cm, fall rate {last.get('fall_rate', math.nan):.2f}")

@@ -9,6 +9,9 @@ reward model in the reward (Appendix C of the paper). Reads top to bottom in `le
         curriculum, metrics, progress bar, TensorBoard, checkpoint
 
 Per-step bookkeeping stays on the device; the host reads metrics once per iteration.
+
+Under torchrun (WORLD_SIZE > 1) every rank runs this loop on its own worlds; PPO and the reward model
+are shared, metrics are reduced over ranks, and rank 0 alone writes (go1_stl/train/distributed.py).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from go1_stl.targets import Target, resolve_target
 from go1_stl.train import task
 from go1_stl.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from go1_stl.train.config import TrainCfg, from_dict, to_dict
+from go1_stl.train.distributed import DistributedSTLPbRL, World, global_stl_metrics, rank_seed
 from robots.go1 import constants as robot
 
 RM_MODES = ("stl", "pbrl", "sl")
@@ -37,8 +41,9 @@ REACHED_CORNER_ERROR_M = 0.02
 """E below which a run has 'reached' its target (time_to_2cm_s)."""
 
 
-def rsl_train_cfg(cfg: TrainCfg) -> dict[str, Any]:
-    """The dict rsl-rl's PPO.construct_algorithm reads (a fresh copy: rsl-rl pops keys)."""
+def rsl_train_cfg(cfg: TrainCfg, multi_gpu: dict[str, int] | None = None) -> dict[str, Any]:
+    """The dict rsl-rl's PPO.construct_algorithm reads (a fresh copy: rsl-rl pops keys); `multi_gpu`
+    is rsl-rl's {global_rank, local_rank, world_size} of a multi-process run."""
     return {
         "num_steps_per_env": cfg.steps_per_env,
         "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
@@ -56,7 +61,7 @@ def rsl_train_cfg(cfg: TrainCfg) -> dict[str, Any]:
             "activation": cfg.policy.activation,
             "obs_normalization": cfg.policy.obs_normalization,
         },
-        "multi_gpu": None,
+        "multi_gpu": multi_gpu,
     }
 
 
@@ -112,8 +117,9 @@ class RunClock:
 class IterationStats:
     """Device-side sums over one iteration's steps (no host sync until `read`)."""
 
-    def __init__(self, num_envs: int, device: torch.device, target_slope_rad: float) -> None:
+    def __init__(self, num_envs: int, device: torch.device, target_slope_rad: float, world: World) -> None:
         self.device = device
+        self.world = world
         self.target_slope_rad = target_slope_rad
         self.episode_return = torch.zeros(num_envs, device=device)
         self.sums = torch.zeros(12, device=device)
@@ -150,7 +156,7 @@ class IterationStats:
         self.episode_return *= ~done
 
     def read(self) -> dict[str, float]:
-        s = dict(zip(self.names, self.sums.tolist()))
+        s = dict(zip(self.names, self.world.sum(self.sums).tolist()))  # all worlds of all ranks
         self.sums.zero_()
         steps = max(s["steps"], 1.0)
         episodes = s["episodes"]
@@ -169,7 +175,10 @@ class IterationStats:
 
 
 class Trainer:
-    """One training run: env, PPO, (reward model), run folder. `learn()` runs it."""
+    """One training run: env, PPO, (reward model), run folder. `learn()` runs it.
+
+    Under torchrun (WORLD_SIZE > 1) this is one rank: `cfg.num_envs` worlds of its own on
+    cuda:<LOCAL_RANK> (or the CPU, with gloo), seeded by `rank_seed`; only rank 0 writes `run_dir`."""
 
     def __init__(self, cfg: TrainCfg, run_dir: Path, resume_state: dict | None = None, verbose: bool = True) -> None:
         from rsl_rl.algorithms import PPO
@@ -177,37 +186,55 @@ class Trainer:
 
         from sim import Go1Env, Go1EnvCfg, apply_overrides
 
+        self.world = World.from_env()
+        if resume_state is not None:
+            check_resume_world(resume_state, self.world.size)
+        cfg = dataclasses.replace(cfg, device=self.world.device_for(cfg.device))
+        self.world.start(torch.device(cfg.device))
         self.cfg = cfg
-        self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.verbose = verbose
+        self.run_dir = Path(self.world.broadcast_from_main(str(run_dir)))
+        if self.world.is_main:
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.verbose = verbose = verbose and self.world.is_main
         self.target = resolve_target(cfg.target, cfg.height_m, cfg.pitch_deg, cfg.slope_deg)
         torch.manual_seed(cfg.seed)
         self.device = torch.device(cfg.device)
 
-        env_cfg = apply_overrides(Go1EnvCfg(), task.env_overrides(cfg, self.target))
+        overrides = task.env_overrides(cfg, self.target)
+        overrides["seed"] = rank_seed(overrides["seed"], self.world.rank)  # every rank its own worlds
+        env_cfg = apply_overrides(Go1EnvCfg(), overrides)
         self.env = Go1Env(env_cfg, verbose=verbose)
         self.env_cfg = env_cfg
         obs = self.env.get_observations()
         with contextlib.redirect_stdout(sys.stdout if verbose else io.StringIO()):  # rsl-rl prints the models
-            self.alg = PPO.construct_algorithm(obs, self.env, rsl_train_cfg(cfg), str(self.device))
+            self.alg = PPO.construct_algorithm(obs, self.env, rsl_train_cfg(cfg, self.world.rsl_multi_gpu_cfg()),
+                                               str(self.device))
+        if self.world.size > 1:
+            self.alg.broadcast_parameters()  # rank 0's initial actor and critic everywhere
 
         self.stl = None
         if cfg.mode in RM_MODES:
             from go1_stl.pbrl import STLPbRL
 
-            self.stl = STLPbRL(stl_cfg(cfg, self.env.max_episode_length), task.rm_input_dim(cfg), cfg.num_envs, self.device)
+            rm_cfg, rm_dim = stl_cfg(cfg, self.env.max_episode_length), task.rm_input_dim(cfg)
+            if self.world.size > 1:
+                self.stl = DistributedSTLPbRL(rm_cfg, rm_dim, cfg.num_envs, self.device, self.world)
+            else:
+                self.stl = STLPbRL(rm_cfg, rm_dim, cfg.num_envs, self.device)
         self.default_joint_pos = torch.tensor(robot.DEFAULT_JOINT_POS_RAD, device=self.device)
-        self.stats = IterationStats(cfg.num_envs, self.device, math.radians(self.target.slope_deg))
+        self.stats = IterationStats(cfg.num_envs, self.device, math.radians(self.target.slope_deg), self.world)
         self.clock = RunClock()
         if resume_state is not None:
             self._restore(resume_state)
-        self.writer = SummaryWriter(log_dir=str(self.run_dir), flush_secs=10)
-        (self.run_dir / "config.json").write_text(json.dumps({
-            "train": to_dict(cfg),
-            "target": self.target.as_dict(),
-            "env": dataclasses.asdict(env_cfg),
-        }, indent=2, default=str))
+        self.writer = None
+        if self.world.is_main:
+            self.writer = SummaryWriter(log_dir=str(self.run_dir), flush_secs=10)
+            (self.run_dir / "config.json").write_text(json.dumps({
+                "train": to_dict(cfg),
+                "target": self.target.as_dict(),
+                "env": dataclasses.asdict(env_cfg),
+                "processes": self.world.size,
+            }, indent=2, default=str))
 
     # ------------------------------------------------------------------ loop
     def learn(self, time_budget_s: float | None = None) -> RunClock:
@@ -246,24 +273,32 @@ class Trainer:
                 losses = alg.update()
                 t_learn = time.monotonic() - t1 - t_rm
                 self.clock.iteration = it + 1
-                self.clock.env_steps += cfg.steps_per_env * cfg.num_envs
+                self.clock.env_steps += cfg.steps_per_env * cfg.num_envs * self.world.size
                 self.clock.wall_s = time.monotonic() - t_run
                 row = self._log(it, extras, losses, stl_metrics, t_collect, t_rm, t_learn)
                 bar.set_postfix_str(self._postfix(row), refresh=False)
                 bar.update(1)
                 out_of_time = time_budget_s is not None and time.monotonic() - t_call >= time_budget_s
+                if time_budget_s is not None and self.world.size > 1:
+                    out_of_time = self.world.any_true(out_of_time)  # all ranks stop (and save) together
                 if (it + 1) % cfg.save_interval == 0 or it + 1 == end_it or out_of_time:
                     self.save()
                 if out_of_time:
                     break
         except KeyboardInterrupt:
             bar.close()
+            if self.world.size > 1:  # a save gathers from every rank, and the others may be gone already
+                if self.world.is_main:
+                    print(f"interrupted at iteration {self.clock.iteration}: continue from the last checkpoint "
+                          f"with `go1-stl train --resume {self.run_dir}` (same --gpus)")
+                raise
             path = self.save()
             print(f"interrupted at iteration {self.clock.iteration}: saved {path}; continue with "
                   f"`go1-stl train --resume {self.run_dir}`")
             raise
         bar.close()
-        self.writer.flush()
+        if self.writer is not None:
+            self.writer.flush()
         return self.clock
 
     def _style_reward(self, actions: torch.Tensor) -> torch.Tensor | None:
@@ -279,7 +314,7 @@ class Trainer:
     def _log(self, it: int, extras: dict, losses: dict, stl_metrics: dict, t_collect: float, t_rm: float,
              t_learn: float) -> dict[str, float]:
         row = self.stats.read()
-        steps_per_iteration = self.cfg.steps_per_env * self.cfg.num_envs
+        steps_per_iteration = self.cfg.steps_per_env * self.cfg.num_envs * self.world.size
         iteration_s = t_collect + t_rm + t_learn
         row.update({
             "iteration": it,
@@ -293,7 +328,7 @@ class Trainer:
             "action_std": float(self.alg.get_policy().output_std.detach().mean()),
         })
         if self.stl is not None:
-            metrics = stl_metrics or self.stl.metrics()
+            metrics = global_stl_metrics(stl_metrics or self.stl.metrics(), self.world)
             row.update({f"stl/{k}": float(v) for k, v in metrics.items()})
             row["phase"] = self.stl.phase
         self._curriculum(row)
@@ -301,6 +336,14 @@ class Trainer:
         if reached and self.clock.time_to_2cm_s is None:
             self.clock.time_to_2cm_s = self.clock.wall_s
             self.clock.steps_to_2cm = self.clock.env_steps
+        record = {k: v for k, v in row.items() if isinstance(v, (int, float, str))}
+        self.clock.history.append(record)
+        if self.writer is not None:  # rank 0 only
+            self._write(it, row, record, losses, extras)
+        return row
+
+    def _write(self, it: int, row: dict[str, float], record: dict, losses: dict, extras: dict) -> None:
+        """TensorBoard scalars and one metrics.jsonl line of an iteration."""
         w = self.writer
         for key in ("corner_error_cm", "target_corner_error_cm", "height_error_cm", "pitch_error_deg", "roll_error_deg",
                     "lin_vel_error_m_s", "fall_rate", "episode_return", "r_style_mean"):
@@ -317,11 +360,8 @@ class Trainer:
         for key, value in row.items():
             if key.startswith("stl/") and isinstance(value, float) and not math.isnan(value):
                 w.add_scalar(f"STL/{key[4:]}", value, it)
-        record = {k: v for k, v in row.items() if isinstance(v, (int, float, str))}
-        self.clock.history.append(record)
         with open(self.run_dir / "metrics.jsonl", "a") as f:
             f.write(json.dumps(record) + "\n")
-        return row
 
     def _postfix(self, row: dict[str, float]) -> str:
         parts = [
@@ -347,32 +387,43 @@ class Trainer:
 
     # ------------------------------------------------------------ checkpoints
     def save(self) -> Path:
+        """Write `model_<iteration>.pt` (rank 0). With several ranks this is a collective: PPO, clock and
+        curriculum are the same on every rank and come from rank 0; each rank's own STL state (B_S / B_F,
+        teacher share, generators) and RNG state are gathered into the file, rank 0's at the top level
+        as in a one-process run, the others' under "other_ranks"."""
         path = self.run_dir / f"model_{self.clock.iteration}.pt"
-        state = {
-            "iteration": self.clock.iteration,
-            "clock": dataclasses.asdict(self.clock),
-            "config": to_dict(self.cfg),
-            "target": self.target.as_dict(),
-            "ppo": self.alg.save(),
+        rank_states = self.world.gather_to_main({
             "stl": self.stl.state_dict(include_recent_steps=False) if self.stl is not None else None,
-            "max_slope_deg": self.env.max_slope_deg.cpu(),
             "torch_rng": torch.get_rng_state(),
-        }
-        save_checkpoint(path, state)
+        })
+        if self.world.is_main:
+            state = {
+                "iteration": self.clock.iteration,
+                "clock": dataclasses.asdict(self.clock),
+                "config": to_dict(self.cfg),
+                "target": self.target.as_dict(),
+                "ppo": self.alg.save(),
+                **rank_states[0],
+                "max_slope_deg": self.env.max_slope_deg.cpu(),
+                "processes": self.world.size,
+                "other_ranks": rank_states[1:],
+            }
+            save_checkpoint(path, state)
         return path
 
     def _restore(self, state: dict) -> None:
+        rank_state = state if self.world.rank == 0 else state["other_ranks"][self.world.rank - 1]
         try:
             self.alg.load(state["ppo"], None, strict=True)
             if self.stl is not None:
-                self.stl.load_state_dict(state["stl"])
+                self.stl.load_state_dict(rank_state["stl"])
         except (KeyError, RuntimeError, ValueError) as err:
             raise CheckpointError(f"checkpoint {state.get('path')} does not fit this run's model: "
                                   f"{str(err).splitlines()[0]}") from None
         self.env.set_max_slope(state["max_slope_deg"].to(self.device))
         clock = state["clock"]
         self.clock = RunClock(**clock)
-        torch.set_rng_state(state["torch_rng"])
+        torch.set_rng_state(rank_state["torch_rng"])
 
     def export(self) -> Path:
         """Export the current policy to `<run>/export/` (ONNX, TorchScript, sidecar)."""
@@ -392,6 +443,16 @@ def run_info(trainer: Trainer) -> dict[str, Any]:
         "env_steps": trainer.clock.env_steps,
         "wall_s": trainer.clock.wall_s,
     }
+
+
+def check_resume_world(state: dict, processes: int) -> None:
+    """CheckpointError unless the checkpoint was written by a run of `processes` processes (each rank
+    resumes its own share of the budget, B_S / B_F and generators)."""
+    written = state.get("processes", 1)
+    if written != processes:
+        how = "without --gpus (one process)" if written == 1 else f"with --gpus {written} (or torchrun --nproc_per_node {written})"
+        raise CheckpointError(f"checkpoint {state.get('path')} was written by a run of {written} process(es), this "
+                              f"run has {processes}: resume it {how}")
 
 
 def resume_config(resume: Path, overrides: dict[str, Any]) -> tuple[TrainCfg, dict, Path]:
