@@ -289,8 +289,8 @@ class AgreedSelfLearning(SelfLearning):
 class DistributedSTLPbRL(STLPbRL):
     """STLPbRL on one rank of a multi-process run, with one reward model shared by all ranks.
 
-    Collective: every rank must call `maybe_update`, `metrics` users aside, at the same steps
-    (the trainer does, once per iteration)."""
+    `maybe_update` is a collective: every rank calls it at the same step counts (the trainer does, once
+    per iteration). `record`, `reward` and `metrics` stay local."""
 
     def __init__(self, cfg: STLPbRLCfg, input_dim: int, num_envs: int, device: torch.device | str, world: World) -> None:
         rank_cfg = rank_stl_cfg(cfg, world.rank, world.size)
@@ -298,6 +298,7 @@ class DistributedSTLPbRL(STLPbRL):
         self.world = world
         # One model: the run's seed on every rank (same weights, same TL mini-batch permutations).
         self.reward_model = RewardModel(cfg.reward_model, self.input_dim, self.device, seed=cfg.seed)
+        # The same B_S / B_F sampling stream as STLPbRL seeded it (rank seed), behind an agreed `ready`.
         generator_state = self.self_learning.generator.get_state()
         horizon = rank_cfg.buffer.segment_length
         self.self_learning = AgreedSelfLearning(rank_cfg.self_learning, horizon, self.input_dim, self.device, 0, world)
@@ -394,7 +395,7 @@ def torchrun_command(argv: Sequence[str], processes: int) -> list[str]:
 
 def relaunch(argv: Sequence[str], processes: int) -> int:
     """Run `go1-stl <argv>` under torchrun in `processes` processes (NVLink multicast off); their exit code.
-    Ctrl-C reaches the children too (same process group); this waits for torchrun to wind them down."""
+    Ctrl-C reaches torchrun too (same process group), which terminates its workers; this waits for it."""
     process = subprocess.Popen(torchrun_command(argv, processes), env={**os.environ, **NVLINK_MULTICAST_OFF})
     try:
         return process.wait()

@@ -42,6 +42,7 @@ from go1_stl.train.distributed import (
     DistributedSTLPbRL,
     World,
     rank_stl_cfg,
+    relaunch,
     split_feedback,
     torchrun_command,
 )
@@ -329,12 +330,13 @@ def go1_stl(*args: str, env: dict | None = None, timeout: int = 300) -> subproce
                           env={**os.environ, **(env or {})})
 
 
-def test_plain_torchrun_launch_trains_and_exports(tmp_path):
-    command = torchrun_command(["train", "--preset", "tiny", "--device", "cpu", "--target", "height20",
-                                "--log-root", str(tmp_path), "--run-name", "torchrun", "--quiet"], RANKS)
-    proc = subprocess.run(command, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    assert proc.stdout.count("done: 2 iterations") == 1, proc.stdout
+def test_torchrun_launch_trains_and_exports(tmp_path, capfd):
+    """`relaunch` = what `--gpus 2` runs (the plain torchrun command line), here with CPU processes."""
+    argv = ["train", "--preset", "tiny", "--device", "cpu", "--target", "height20", "--log-root", str(tmp_path),
+            "--run-name", "torchrun", "--quiet"]
+    assert relaunch(argv, RANKS) == 0, capfd.readouterr().err[-3000:]
+    out = capfd.readouterr().out
+    assert out.count("done: 2 iterations") == 1 and out.count("exported policy") == 1, out
     run_dir = next((tmp_path / "height20").glob("*_torchrun"))
     sidecar = json.loads((run_dir / "export" / "policy.json").read_text())
     assert sidecar["target"]["name"] == "height20" and (run_dir / "export" / "policy.onnx").stat().st_size > 0
