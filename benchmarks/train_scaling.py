@@ -41,7 +41,8 @@ from train_results import card_name, commit  # noqa: E402
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     visible = torch.cuda.device_count()
     p.add_argument("--gpus", type=int, nargs="+", default=[n for n in (1, 2, 4, 8) if n <= max(visible, 1)],
                    help="process counts to run, in order (default: 1 2 4 8 up to the visible GPUs)")
@@ -94,6 +95,7 @@ def measure(run_dir: Path, processes: int, warmup_iterations: int) -> dict:
     config = json.loads((run_dir / "config.json").read_text())
     last = history[-1]
     first = history[warmup_iterations - 1] if warmup_iterations > 0 else {"env_steps": 0, "wall_s": 0.0}
+    final_error = last["target_corner_error_cm"]
     reached = [r["wall_s"] for r in history if r["target_corner_error_cm"] < 100.0 * REACHED_CORNER_ERROR_M]
     return {
         "gpus": processes,
@@ -104,7 +106,7 @@ def measure(run_dir: Path, processes: int, warmup_iterations: int) -> dict:
         "env_steps": last["env_steps"],
         "wall_s": last["wall_s"],
         "feedback_used": last.get("stl/feedback_used"),
-        "final_target_corner_error_cm": None if math.isnan(last["target_corner_error_cm"]) else last["target_corner_error_cm"],
+        "final_target_corner_error_cm": None if math.isnan(final_error) else final_error,
         "run_dir": str(run_dir),
     }
 

@@ -37,8 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-wall-s", type=float, default=None,
                         help="stop after this many seconds (checkpoint saved; continue with --resume)")
     parser.add_argument("--gpus", type=int, default=None, metavar="N",
-                        help="train on N GPUs of this host: one process per GPU under torchrun, --num-envs worlds each, "
-                             "one shared reward model and a global feedback budget (docs/multi_gpu.md)")
+                        help="train on N GPUs of this host: one process per GPU under torchrun, --num-envs worlds "
+                             "each, one shared reward model and a global feedback budget (docs/multi_gpu.md)")
     parser.add_argument("--no-export", action="store_true", help="skip the ONNX export at the end")
     parser.add_argument("--quiet", action="store_true", help="no progress bar or tables")
 

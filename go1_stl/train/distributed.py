@@ -36,7 +36,7 @@ from typing import Any, Sequence
 import torch
 import torch.distributed as dist
 
-from go1_stl.pbrl import RewardModel, SelfLearning, STLPbRL, STLPbRLCfg
+from go1_stl.pbrl import RewardModel, SelfLearning, SelfLearningCfg, STLPbRL, STLPbRLCfg
 from go1_stl.train.config import TrainConfigError
 
 NVLINK_MULTICAST_OFF: dict[str, str] = {
@@ -240,12 +240,13 @@ def rank_stl_cfg(cfg: STLPbRLCfg, rank: int, processes: int) -> STLPbRLCfg:
             f"of each SL batch, so accepted values are >= {processes}"
         )
     replace = dataclasses.replace
+    labelled_capacity = cfg.buffer.labelled_capacity or max(cfg.teacher.feedback_budget, 1)
     return replace(
         cfg,
         teacher=replace(cfg.teacher, feedback_budget=budget),
         query=replace(cfg.query, batch_size=queries),
         self_learning=replace(cfg.self_learning, batch_size=split_evenly(sl_batch, processes)[rank]),
-        buffer=replace(cfg.buffer, labelled_capacity=cfg.buffer.labelled_capacity or max(cfg.teacher.feedback_budget, 1)),
+        buffer=replace(cfg.buffer, labelled_capacity=labelled_capacity),
         seed=rank_seed(cfg.seed, rank),
     )
 
@@ -273,7 +274,9 @@ def global_stl_metrics(metrics: dict[str, float], world: World) -> dict[str, flo
 class AgreedSelfLearning(SelfLearning):
     """SelfLearning whose `ready` (B_S large enough to start SL) is the same on every rank."""
 
-    def __init__(self, cfg, horizon: int, input_dim: int, device: torch.device, seed: int, world: World) -> None:
+    def __init__(
+        self, cfg: SelfLearningCfg, horizon: int, input_dim: int, device: torch.device, seed: int, world: World
+    ) -> None:
         super().__init__(cfg, horizon, input_dim, device, seed=seed)
         self.world = world
 
@@ -292,7 +295,9 @@ class DistributedSTLPbRL(STLPbRL):
     `maybe_update` is a collective: every rank calls it at the same step counts (the trainer does, once
     per iteration). `record`, `reward` and `metrics` stay local."""
 
-    def __init__(self, cfg: STLPbRLCfg, input_dim: int, num_envs: int, device: torch.device | str, world: World) -> None:
+    def __init__(
+        self, cfg: STLPbRLCfg, input_dim: int, num_envs: int, device: torch.device | str, world: World
+    ) -> None:
         rank_cfg = rank_stl_cfg(cfg, world.rank, world.size)
         super().__init__(rank_cfg, input_dim, num_envs, device, gather=world.all_gather_cat)
         self.world = world

@@ -450,7 +450,8 @@ def check_resume_world(state: dict, processes: int) -> None:
     resumes its own share of the budget, B_S / B_F and generators)."""
     written = state.get("processes", 1)
     if written != processes:
-        how = "without --gpus (one process)" if written == 1 else f"with --gpus {written} (or torchrun --nproc_per_node {written})"
+        how = ("without --gpus (one process)" if written == 1
+               else f"with --gpus {written} (or torchrun --nproc_per_node {written})")
         raise CheckpointError(f"checkpoint {state.get('path')} was written by a run of {written} process(es), this "
                               f"run has {processes}: resume it {how}")
 

@@ -76,7 +76,8 @@ def spawn(worker, *args) -> None:
 
 # ----------------------------------------------------------------------------- budget rule
 class TestBudgetRule:
-    @pytest.mark.parametrize("budget, per_round, processes", [(1000, 50, 8), (200, 25, 3), (8, 4, 2), (10, 5, 2), (23, 7, 2)])
+    @pytest.mark.parametrize("budget, per_round, processes",
+                             [(1000, 50, 8), (200, 25, 3), (8, 4, 2), (10, 5, 2), (23, 7, 2)])
     def test_shares_sum_to_the_configured_values_and_end_together(self, budget, per_round, processes):
         shares = split_feedback(budget, per_round, processes)
         assert sum(b for b, _ in shares) == budget
@@ -121,8 +122,9 @@ class TestBudgetRule:
 SYNTHETIC_BUDGET, SYNTHETIC_QUERIES, SYNTHETIC_SL_BATCH = 30, 5, 7
 
 
-def synthetic_cfg() -> STLPbRLCfg:
+def synthetic_cfg(mode: str = "stl") -> STLPbRLCfg:
     return STLPbRLCfg(
+        mode=mode,
         reward_model=RewardModelCfg(ensemble_size=2, hidden_dims=(16,), tl_epochs=3, normalization="standardize"),
         teacher=TeacherCfg(feedback_budget=SYNTHETIC_BUDGET, skip_threshold=-1.0),  # some skips: uneven gathers
         query=QueryCfg(scheme="disagreement", batch_size=SYNTHETIC_QUERIES, candidate_multiplier=3),
@@ -133,10 +135,10 @@ def synthetic_cfg() -> STLPbRLCfg:
     )
 
 
-def synthetic_worker(rank: int, port: int, out_dir: Path) -> None:
+def synthetic_worker(rank: int, port: int, out_dir: Path, mode: str = "stl") -> None:
     world = join_world(rank, port)
     num_envs = 4 + rank  # the ranks need not even have the same number of worlds
-    stl = DistributedSTLPbRL(synthetic_cfg(), INPUT_DIM + 1, num_envs, "cpu", world)
+    stl = DistributedSTLPbRL(synthetic_cfg(mode), INPUT_DIM + 1, num_envs, "cpu", world)
     initial_rm = {k: v.clone() for k, v in stl.reward_model.network.state_dict().items()}
     gathered_sl: list[tuple[int, torch.Tensor]] = []
     gather = stl.gather
@@ -174,6 +176,18 @@ def synthetic_worker(rank: int, port: int, out_dir: Path) -> None:
     world.close()
 
 
+@pytest.mark.parametrize("mode, phases", [("pbrl", ["tl", "frozen"]), ("sl", ["sl"])])
+def test_other_modes_keep_the_ranks_in_step(tmp_path, mode, phases):
+    """Teacher only (SL never gathers) and SL only (no teacher): no rank waits for another in vain."""
+    spawn(synthetic_worker, tmp_path, mode)
+    first, second = [torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in range(RANKS)]
+    for key, value in first["rm"]["network"].items():
+        assert torch.equal(value, second["rm"]["network"][key]) and not torch.equal(value, first["initial_rm"][key])
+    assert [name for _, name in first["phase_history"]] == phases and first["phase_history"] == second["phase_history"]
+    assert first["feedback_used"] + second["feedback_used"] == (SYNTHETIC_BUDGET if mode == "pbrl" else 0)
+    assert bool(first["sl_batches"]) == (mode == "sl")
+
+
 def test_shared_reward_model_gathers_labels_and_sl_pairs_from_both_ranks(tmp_path):
     spawn(synthetic_worker, tmp_path)
     ranks = [torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in range(RANKS)]
@@ -200,7 +214,8 @@ def test_shared_reward_model_gathers_labels_and_sl_pairs_from_both_ranks(tmp_pat
     assert [name for _, name in first["phase_history"]][-1] == "sl"
 
     # Labels: the same labelled set on both ranks, every answered pair of both ranks in it.
-    assert torch.equal(first["labels"], second["labels"]) and torch.equal(first["labelled_tags"], second["labelled_tags"])
+    assert torch.equal(first["labels"], second["labels"])
+    assert torch.equal(first["labelled_tags"], second["labelled_tags"])
     answered = SYNTHETIC_BUDGET - sum(r["skipped"] for r in ranks)
     assert len(first["labels"]) == answered and not (first["labels"] == LABEL_SKIP).any()
     tags = first["labelled_tags"]
