@@ -374,3 +374,11 @@ class TestBadInput:
         assert proc.returncode == 2, proc.stderr
         assert "written by a run of 2 process(es), this run has 1: resume it with --gpus 2" in proc.stderr, proc.stderr
         assert proc.stderr.strip().count("\n") == 0, proc.stderr
+
+    def test_budget_that_cannot_split_over_the_processes(self):
+        """As rank 0 of a 2-process torchrun launch sees it: refused before any process group starts."""
+        proc = go1_stl("train", "--preset", "tiny", "--device", "cpu", "--set", "feedback.queries_per_round=1",
+                       env={"WORLD_SIZE": "2", "RANK": "0", "LOCAL_RANK": "0"})
+        assert proc.returncode == 2, proc.stderr
+        assert "feedback.queries_per_round = 1 with 2 training processes" in proc.stderr, proc.stderr
+        assert proc.stderr.strip().count("\n") == 0, proc.stderr
