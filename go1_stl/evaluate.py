@@ -132,7 +132,7 @@ def evaluate_c_mujoco(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, f
     import mujoco
 
     from deploy.policy import OnnxPolicy
-    from deploy.posture import corner_error_m, corner_targets_m, posture_above_plane, quat_wxyz_to_rot
+    from deploy.posture import corner_error_m, corner_targets_m, posture_above_plane
     from go1_stl import observation as obs_layout
     from robots.go1 import constants as robot
     from robots.go1 import home_state, load_scene
@@ -144,6 +144,7 @@ def evaluate_c_mujoco(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, f
     qpos, ctrl = home_state(slope)
     data.qpos[:], data.ctrl[:] = qpos, ctrl
     policy = OnnxPolicy(sidecar)
+    rot_flat = np.zeros(9)
     normal = np.array([-math.sin(math.radians(slope)), 0.0, math.cos(math.radians(slope))])
     decimation = int(round(robot.CONTROL_DT_S / model.opt.timestep))
     default = np.array(robot.DEFAULT_JOINT_POS_RAD)
@@ -163,7 +164,8 @@ def evaluate_c_mujoco(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, f
         data.ctrl[:] = obs_layout.action_to_joint_targets(last_action, np.clip, default)
         for _ in range(decimation):
             mujoco.mj_step(model, data)
-        rot = quat_wxyz_to_rot(data.qpos[3:7])
+        mujoco.mju_quat2Mat(rot_flat, data.qpos[3:7])
+        rot = rot_flat.reshape(3, 3)
         posture = posture_above_plane(data.qpos[:3], rot, normal, 0.0)
         vel_b = rot.T @ data.qvel[:3]
         rows.append([posture.base_height_m, math.degrees(posture.pitch_rad), math.degrees(posture.roll_rad),
