@@ -114,6 +114,7 @@ def default_run_dir(out: Path, cfg) -> Path:
 
 
 def _prepare_run_dir(run_dir: Path, cfg, seeds: tuple[int, ...], resume: bool) -> None:
+    from stl_bench.config import config_differences
     from stl_bench.trainer import git_commit
 
     config_file = run_dir / "config.json"
@@ -121,7 +122,7 @@ def _prepare_run_dir(run_dir: Path, cfg, seeds: tuple[int, ...], resume: bool) -
         saved = json.loads(config_file.read_text())
         if not resume:
             raise UserError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out/--run-dir")
-        differing = sorted(k for k, v in cfg.to_dict().items() if saved["config"].get(k) != v)
+        differing = config_differences(saved["config"], cfg)
         if differing or saved["seeds"] != list(seeds):
             what = differing + (["seeds"] if saved["seeds"] != list(seeds) else [])
             raise UserError(f"--resume: options differ from the run in {run_dir} in {what}; use the same options")
@@ -133,7 +134,7 @@ def _prepare_run_dir(run_dir: Path, cfg, seeds: tuple[int, ...], resume: bool) -
 
 def _run(args: argparse.Namespace) -> int:
     from stl_bench.envs.metaworld_compat import MetaworldUnavailable
-    from stl_bench.trainer import Trainer
+    from stl_bench.methods import make_trainer
 
     import torch
 
@@ -149,7 +150,7 @@ def _run(args: argparse.Namespace) -> int:
     for seeds in groups:
         left_s = None if budget_s is None else budget_s - (time.monotonic() - started)
         try:
-            trainer = Trainer(
+            trainer = make_trainer(
                 cfg, seeds, run_dir, device=args.device, tensorboard=not args.no_tensorboard,
                 resume=args.resume, env_workers=args.env_workers,
             )  # fmt: skip

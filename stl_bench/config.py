@@ -10,7 +10,7 @@ from typing import Any, Sequence
 
 from stl_bench.algorithms import algorithm_spec
 from stl_bench.sac import SACConfig
-from stl_bench.tasks import RewardLearningConfig, task_spec
+from stl_bench.tasks import MethodConfig, RewardLearningConfig, task_spec
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,7 @@ class RunConfig:
     sac: SACConfig | None = None  # None: the task's
     reward_learning: RewardLearningConfig | None = None  # None: the task's
     stl: STLConfig = field(default_factory=STLConfig)
+    method: MethodConfig | None = None  # SURF / MRN / RIME / QPA and ablation settings; None: the task's
 
     def resolved(self) -> "RunConfig":
         """This config with every default (-1 / None) replaced by the task's or the method's value."""
@@ -66,9 +67,16 @@ class RunConfig:
             replay_capacity=self.total_steps if self.replay_capacity < 0 else self.replay_capacity,
             sac=self.sac or task.sac,
             reward_learning=self.reward_learning or task.reward_learning,
+            method=self.method or task.method,
         )
         cfg.validate()
         return cfg
+
+    @staticmethod
+    def from_saved(data: dict[str, Any]) -> "RunConfig":
+        """A resolved config from a saved `to_dict()`; sections added since it was saved get their defaults,
+        so a run made before a new section existed still compares equal to the same options today."""
+        return RunConfig.from_dict(data).resolved()
 
     def validate(self) -> None:
         task = task_spec(self.suite, self.task)
@@ -85,6 +93,8 @@ class RunConfig:
                 raise ValueError(f"{name} must be a positive multiple of the {episode_steps}-step episode, got {value}")
         if self.eval_episodes <= 0:
             raise ValueError(f"eval_episodes must be > 0, got {self.eval_episodes}")
+        if self.method is not None and self.reward_learning is not None:
+            _validate_method(self.method, self.reward_learning.segment_steps, algorithm_spec(self.algo).family)
 
     @property
     def episode_steps(self) -> int:
@@ -99,7 +109,41 @@ class RunConfig:
         data["sac"] = SACConfig(**data["sac"]) if data.get("sac") else None
         data["reward_learning"] = RewardLearningConfig(**data["reward_learning"]) if data.get("reward_learning") else None
         data["stl"] = STLConfig(**data.get("stl", {}))
+        data["method"] = MethodConfig(**data["method"]) if data.get("method") else None
         return RunConfig(**data)
+
+
+def _validate_method(method: MethodConfig, segment_steps: int, family: str) -> None:
+    """Method settings that would fail deep inside a run: checked up front, naming the key; the crop
+    lengths only for the method that crops (they depend on the segment length)."""
+    positive = (
+        "surf_unlabelled_ratio", "surf_unlabelled_batch_factor", "surf_epochs", "mrn_meta_every_steps",
+        "rime_beta_decay_epochs", "rime_warm_start_steps", "qpa_recent_episodes", "qpa_ensemble_size",
+        "qpa_epochs", "bc_batch_size",
+    )  # fmt: skip
+    for name in positive:
+        if getattr(method, name) <= 0:
+            raise ValueError(f"method.{name} must be > 0, got {getattr(method, name)}")
+    for name in ("surf_crop_window_steps", "rime_min_epochs", "qpa_augment_copies"):
+        if getattr(method, name) < 0:
+            raise ValueError(f"method.{name} must be >= 0, got {getattr(method, name)}")
+    if not 0.0 < method.surf_confidence <= 1.0:
+        raise ValueError(f"method.surf_confidence must be in (0, 1], got {method.surf_confidence}")
+    if not 0.0 <= method.qpa_on_policy_fraction <= 1.0:
+        raise ValueError(f"method.qpa_on_policy_fraction must be in [0, 1], got {method.qpa_on_policy_fraction}")
+    if not 0.0 < method.rime_flip_tau < 1.0:
+        raise ValueError(f"method.rime_flip_tau must be in (0, 1), got {method.rime_flip_tau}")
+    crops = method.qpa_augment_copies > 0
+    if family == "qpa" and crops and not 0 < method.qpa_crop_drop_min_steps <= method.qpa_crop_drop_max_steps < segment_steps:
+        raise ValueError(
+            f"QPA crops drop method.qpa_crop_drop_min_steps..qpa_crop_drop_max_steps steps of a "
+            f"{segment_steps}-step segment: need 0 < min <= max < {segment_steps}, got "
+            f"{method.qpa_crop_drop_min_steps}..{method.qpa_crop_drop_max_steps}"
+        )
+    if family == "surf" and method.surf_crop_window_steps >= segment_steps:
+        raise ValueError(
+            f"method.surf_crop_window_steps must be < the segment length {segment_steps}, got {method.surf_crop_window_steps}"
+        )
 
 
 def _cast(text: str, current: Any, key: str) -> Any:
@@ -130,7 +174,8 @@ def apply_overrides(cfg: RunConfig, overrides: Sequence[str]) -> RunConfig:
             section, name = parts
             sub = getattr(cfg, section, None)
             if not dataclasses.is_dataclass(sub):
-                raise ValueError(f"unknown override section {section!r}; valid sections are ['reward_learning', 'sac', 'stl']")
+                valid = sorted(f.name for f in dataclasses.fields(cfg) if dataclasses.is_dataclass(getattr(cfg, f.name)))
+                raise ValueError(f"unknown override section {section!r}; valid sections are {valid}")
             names = {f.name for f in dataclasses.fields(sub)}
             if name not in names:
                 raise ValueError(f"unknown override key {key!r}; valid keys of {section} are {sorted(names)}")
@@ -140,6 +185,14 @@ def apply_overrides(cfg: RunConfig, overrides: Sequence[str]) -> RunConfig:
             raise ValueError(f"override key {key!r} has more than one dot")
     cfg.validate()
     return cfg
+
+
+def config_differences(saved: dict[str, Any], cfg: RunConfig) -> list[str]:
+    """Top-level keys in which a saved config (`to_dict()` of a resolved config, possibly from before a
+    section existed) differs from the resolved `cfg`; [] when they describe the same run."""
+    current = cfg.to_dict()
+    normalised = RunConfig.from_saved(saved).to_dict()
+    return sorted(key for key in current if normalised.get(key) != current[key])
 
 
 def config_json(cfg: RunConfig) -> str:

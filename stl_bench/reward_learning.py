@@ -1,5 +1,6 @@
-"""One seed's reward learner: the STL-PbRL core's facade (`go1_stl.pbrl.STLPbRL`) configured from a
-benchmark run. This is the only module that knows the core's configuration fields."""
+"""One seed's reward learner: the STL-PbRL core's facade (`go1_stl.pbrl.STLPbRL`, or a method's subclass
+of it from `stl_bench.methods`) configured from a benchmark run. This is the only module that knows the
+core's configuration fields."""
 
 from __future__ import annotations
 
@@ -24,17 +25,19 @@ def core_config(cfg: RunConfig, seed: int) -> Any:
     )
 
     algo = algorithm_spec(cfg.algo)
-    rl, stl = cfg.reward_learning, cfg.stl
+    rl, stl, method = cfg.reward_learning, cfg.stl, cfg.method
     start = cfg.seed_steps + cfg.unsupervised_steps
     segments = stl.segments_per_trajectory if stl.segments_per_trajectory > 0 else cfg.episode_steps // rl.segment_steps
+    # QPA: one reward model, uniform queries from only the most recent episodes, its own epoch count.
+    qpa = algo.family == "qpa"
     return STLPbRLCfg(
         mode=algo.stl_mode,
         reward_model=RewardModelCfg(
-            ensemble_size=rl.ensemble_size,
+            ensemble_size=method.qpa_ensemble_size if qpa else rl.ensemble_size,
             hidden_dims=(rl.reward_hidden_dim,) * rl.reward_hidden_depth,
             learning_rate=rl.reward_lr,
             train_batch_size=128,
-            tl_epochs=rl.reward_epochs,
+            tl_epochs=method.qpa_epochs if qpa else rl.reward_epochs,
             early_stop_accuracy=0.97,
         ),
         teacher=TeacherCfg(
@@ -45,10 +48,12 @@ def core_config(cfg: RunConfig, seed: int) -> Any:
             skip_threshold=None if stl.teacher_skip_threshold < 0 else stl.teacher_skip_threshold,
             equal_threshold=stl.teacher_equal_threshold,
         ),
-        query=QueryCfg(scheme=rl.selection, batch_size=rl.queries_per_round, candidate_multiplier=rl.candidate_factor),
+        query=QueryCfg(
+            scheme="uniform" if qpa else rl.selection, batch_size=rl.queries_per_round, candidate_multiplier=rl.candidate_factor
+        ),
         buffer=BufferCfg(
             segment_length=rl.segment_steps,
-            trajectories_per_env=stl.recent_trajectories,
+            trajectories_per_env=method.qpa_recent_episodes if qpa else stl.recent_trajectories,
             max_episode_steps=cfg.episode_steps,
         ),
         self_learning=SelfLearningCfg(
@@ -78,9 +83,9 @@ class SeedRewardLearner:
     """Reward model, scripted teacher and self-learning module of one seed (one environment)."""
 
     def __init__(self, cfg: RunConfig, input_dim: int, seed: int, device: torch.device) -> None:
-        from go1_stl.pbrl import STLPbRL
+        from stl_bench.methods import build_core
 
-        self.core = STLPbRL(core_config(cfg, seed), input_dim=input_dim, num_envs=1, device=device)
+        self.core = build_core(cfg, core_config(cfg, seed), input_dim, device)
 
     def record(self, rm_input: torch.Tensor, teacher_reward: torch.Tensor, fitness: torch.Tensor, done: torch.Tensor) -> None:
         """One step: rm_input (1, D), teacher_reward (1,), fitness (1,), done (1,) bool."""
@@ -110,6 +115,10 @@ class SeedRewardLearner:
     @property
     def feedback_used(self) -> int:
         return int(self.core.teacher.feedback_used)
+
+    @property
+    def feedback_remaining(self) -> int:
+        return int(self.core.teacher.feedback_remaining)
 
     def metrics(self) -> dict[str, Any]:
         return {**self.core.metrics(), "phase_name": self.core.phase}

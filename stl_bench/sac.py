@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
+from torch.func import functional_call
 
 from stl_bench.entropy import RunningMeanStd, knn_distance
 from stl_bench.nets import BatchedMLP
@@ -109,21 +110,40 @@ class BatchedSAC:
             return self._sample(obs)[0]
         return torch.tanh(self._policy(obs)[0])
 
-    def _q(self, net: BatchedMLP, obs: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _q(
+        self, net: BatchedMLP, obs: torch.Tensor, action: torch.Tensor, params: dict[str, torch.Tensor] | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(Q1, Q2), each (S, B), of `net`, or of `net` with the weights `params` (a functional call)."""
         x = torch.cat([obs, action], dim=-1)
-        q = net(torch.cat([x, x], dim=0)).squeeze(-1)
+        x = torch.cat([x, x], dim=0)
+        q = (net(x) if params is None else functional_call(net, params, (x,))).squeeze(-1)
         return q[: self.num_seeds], q[self.num_seeds :]
 
-    # --- updates ------------------------------------------------------------------------------
-    def update_critic(self, batch: ReplayBatch, reward: torch.Tensor) -> torch.Tensor:
-        """One critic step towards r + gamma * not_done * (min Q_target - alpha log pi); returns the loss."""
+    def critic_q(
+        self, obs: torch.Tensor, action: torch.Tensor, params: dict[str, torch.Tensor] | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The critic's (Q1, Q2), each (S, B), for obs (S, B, obs_dim) and action (S, B, A); with `params`
+        (names as `critic.named_parameters()`) the critic evaluated with those weights instead."""
+        return self._q(self.critic, obs, action, params)
+
+    def critic_loss(
+        self, batch: ReplayBatch, reward: torch.Tensor, params: dict[str, torch.Tensor] | None = None
+    ) -> torch.Tensor:
+        """Sum over seeds of the mean squared TD error of Q1 and Q2 towards r + gamma * not_done *
+        (min Q_target - alpha log pi). The target is built without grad except through `reward` (S, B),
+        so a reward that carries a graph (MRN's reward model) stays differentiable."""
         with torch.no_grad():
             next_action, next_log_prob = self._sample(batch.next_obs)
             target_q1, target_q2 = self._q(self.critic_target, batch.next_obs, next_action)
             target_v = torch.min(target_q1, target_q2) - self.alpha[:, None] * next_log_prob
-            target_q = reward + batch.not_done * self.cfg.discount * target_v
-        q1, q2 = self._q(self.critic, batch.obs, batch.action)
-        loss = ((q1 - target_q).square().mean(dim=1) + (q2 - target_q).square().mean(dim=1)).sum()
+        target_q = reward + batch.not_done * self.cfg.discount * target_v
+        q1, q2 = self._q(self.critic, batch.obs, batch.action, params)
+        return ((q1 - target_q).square().mean(dim=1) + (q2 - target_q).square().mean(dim=1)).sum()
+
+    # --- updates ------------------------------------------------------------------------------
+    def update_critic(self, batch: ReplayBatch, reward: torch.Tensor) -> torch.Tensor:
+        """One critic step on `critic_loss`; returns the loss."""
+        loss = self.critic_loss(batch, reward.detach())
         self.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.critic_optimizer.step()
@@ -150,12 +170,27 @@ class BatchedSAC:
     def update(self, replay: ReplayBuffer, step: int) -> dict[str, torch.Tensor]:
         """One SAC step on the stored rewards (B-Pref's `update`)."""
         batch = replay.sample(self.cfg.batch_size, self.generator)
-        metrics = {"critic_loss": self.update_critic(batch, batch.reward), "batch_reward": batch.reward.mean()}
+        return self.update_on_batch(batch, batch.reward, step)
+
+    def update_on_batch(self, batch: ReplayBatch, reward: torch.Tensor, step: int) -> dict[str, torch.Tensor]:
+        """One SAC step (critic; actor and alpha, target on their schedules) on a given batch and reward
+        (S, B): QPA's hybrid batches, MRN's step after its reward update."""
+        metrics = {"critic_loss": self.update_critic(batch, reward), "batch_reward": reward.detach().mean()}
         if step % self.cfg.actor_update_every == 0:
             metrics.update(self.update_actor_and_alpha(batch.obs))
         if step % self.cfg.target_update_every == 0:
             self.soft_update_target()
         return metrics
+
+    def behaviour_cloning_step(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """One actor step regressing the deterministic action tanh(mu(s)) onto `action` (S, B, A) for obs
+        (S, B, obs_dim): sum over seeds of the mean squared error (BC-MRN). Returns the loss."""
+        mu, _ = self._policy(obs)
+        loss = (torch.tanh(mu) - action).square().sum(dim=-1).mean(dim=1).sum()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_optimizer.step()
+        return loss.detach()
 
     def update_after_reset(self, replay: ReplayBuffer, gradient_steps: int) -> dict[str, torch.Tensor]:
         """PEBBLE's burst of updates right after the critic reset (frequencies counted per update)."""
@@ -169,13 +204,19 @@ class BatchedSAC:
                 self.soft_update_target()
         return metrics
 
-    def update_state_entropy(self, replay: ReplayBuffer, step: int, k: int) -> dict[str, torch.Tensor]:
-        """One SAC step on the normalised k-NN state-entropy reward (PEBBLE's unsupervised pre-training)."""
+    def update_state_entropy(self, replay: ReplayBuffer, step: int, k: int, centered: bool = False) -> dict[str, torch.Tensor]:
+        """One SAC step on the normalised k-NN state-entropy reward (PEBBLE's unsupervised pre-training):
+        entropy / running std (PEBBLE), or with `centered` clip((entropy - mean) / (3 std), -1, 1) (RIME,
+        whose critic is kept, so its intrinsic reward shares the reward model's (-1, 1) range)."""
         batch = replay.sample(self.cfg.batch_size, self.generator)
         with torch.no_grad():
             entropy = knn_distance(batch.obs, replay.stored_obs(), k)
             self.entropy_stats.update(entropy)
-            intrinsic = entropy / self.entropy_stats.std[:, None]
+            if centered:
+                standardised = (entropy - self.entropy_stats.mean[:, None]) / self.entropy_stats.std[:, None]
+                intrinsic = (standardised / 3.0).clamp(-1.0, 1.0)
+            else:
+                intrinsic = entropy / self.entropy_stats.std[:, None]
         metrics = {"critic_loss": self.update_critic(batch, intrinsic), "intrinsic_reward": intrinsic.mean()}
         if step % self.cfg.actor_update_every == 0:
             metrics.update(self.update_actor_and_alpha(batch.obs))

@@ -2,7 +2,8 @@
 
 SAC sizes and learning rates, query intervals and reward-update epochs follow the MRN / B-Pref
 run scripts for each task (Meta-world door-open and sweep-into, DMC walker, cheetah, quadruped); the
-self-learning interval N_self is the STL-PbRL paper's (1000 Meta-world, 5000 DMControl).
+self-learning interval N_self is the STL-PbRL paper's (1000 Meta-world, 5000 DMControl). The settings
+of SURF, MRN, RIME and QPA follow their public code's run scripts (`MethodConfig`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,42 @@ class RewardLearningConfig:
 
 
 @dataclass(frozen=True)
+class MethodConfig:
+    """Settings of the methods beyond PEBBLE and of the paper's ablations, per task as the methods'
+    public code runs them (names there in comments; docs/stl_bench.md gives the sources)."""
+
+    # SURF (Park et al. 2022; MRN repository, train_PEBBLE_semi_dataaug.py)
+    surf_unlabelled_ratio: int = 10  # inv_label_ratio: unlabelled pairs drawn per query asked
+    surf_confidence: float = 0.99  # threshold_u: pseudo-label a pair when max P >= this
+    surf_loss_weight: float = 1.0  # lambda_u
+    surf_unlabelled_batch_factor: int = 4  # mu: unlabelled batch = mu x labelled batch
+    surf_crop_window_steps: int = 5  # dataaug_window = crop_range: stored margin and crop-length spread
+    surf_epochs: int = 20  # reward_update: ceil(epochs x labelled pairs / 128) gradient steps per round
+    # MRN (Liu et al. 2022; its train_MRN.py)
+    mrn_meta_every_steps: int = 5000  # num_meta_steps: bi-level update period while feedback remains
+    mrn_outer_weight: float = 0.1  # outer_weight
+    # RIME (Cheng et al. 2024; its train_RIME.py / reward_model_RIME.py)
+    rime_alpha: float = 0.5  # threshold_alpha
+    rime_beta_init: float = 3.0  # threshold_beta_init
+    rime_beta_min: float = 1.0  # threshold_beta_min
+    rime_beta_decay_epochs: int = 600  # k: beta falls linearly to its minimum over this many RM epochs
+    rime_flip_tau: float = 0.001  # flipping_tau: flip labels whose loss exceeds -ln(tau)
+    rime_min_epochs: int = 5  # least_reward_update: no early stop before this epoch
+    rime_warm_start_steps: int = 5  # RM regression steps on the intrinsic reward per pre-training step
+    # QPA (Hu et al. 2024; its train_QPA.py / run_QPA.sh)
+    qpa_recent_episodes: int = 30  # max_reward_buffer_size: queries and on-policy replay from these
+    qpa_on_policy_fraction: float = 0.5  # her_ratio: share of each SAC batch from the recent episodes
+    qpa_ensemble_size: int = 1  # ensemble_size
+    qpa_epochs: int = 200  # reward_update: epochs (no augmentation) or iterations x labelled / 128
+    qpa_augment_copies: int = 0  # data_aug_ratio: cropped copies of each pair (DMControl 20)
+    qpa_crop_drop_min_steps: int = 5  # crops keep H - 15 ... H - 5 steps of a segment
+    qpa_crop_drop_max_steps: int = 15
+    # Ablations of the STL-PbRL paper
+    fitness_weight: float = 1.0  # mrn-fitness: r = r_hat + W f (Table VI)
+    bc_batch_size: int = 512  # bc-mrn: transitions per behaviour-cloning step (the SAC batch)
+
+
+@dataclass(frozen=True)
 class TaskSpec:
     suite: str
     name: str
@@ -43,6 +80,7 @@ class TaskSpec:
     default_feedback: int
     sac: SACConfig = field(default_factory=SACConfig)
     reward_learning: RewardLearningConfig = field(default_factory=RewardLearningConfig)
+    method: MethodConfig = field(default_factory=MethodConfig)
 
 
 _METAWORLD_DESCRIPTIONS = {
@@ -80,6 +118,33 @@ _DMC_REWARD_LEARNING = {
     "quadruped-walk": RewardLearningConfig(query_every_steps=30000, queries_per_round=100, reward_epochs=50, self_learning_every_steps=5000),
 }
 _DMC_FEEDBACK = {"walker": 100, "cheetah": 100, "quadruped": 1000, "quadruped-walk": 1000}
+# MRN's bi-level period (its config comment): 10000 door-open and sweep-into, 5000 the other Meta-world
+# tasks and cheetah, 1000 walker, 3000 quadruped.
+_MRN_META_STEPS = {"door-open": 10000, "sweep-into": 10000, "walker": 1000, "cheetah": 5000, "quadruped": 3000,
+                   "quadruped-walk": 3000}  # fmt: skip
+# QPA's query window (run_QPA.sh): 60 episodes door-open, 30 the other Meta-world tasks, 10 DMControl.
+_QPA_RECENT_EPISODES = {"door-open": 60}
+
+
+def _metaworld_method(name: str) -> MethodConfig:
+    return MethodConfig(
+        mrn_meta_every_steps=_MRN_META_STEPS.get(name, 5000),
+        qpa_recent_episodes=_QPA_RECENT_EPISODES.get(name, 30),
+    )
+
+
+def _dmc_method(name: str, sac: SACConfig) -> MethodConfig:
+    return MethodConfig(
+        surf_unlabelled_ratio=100,
+        surf_epochs=1000,
+        mrn_meta_every_steps=_MRN_META_STEPS[name],
+        rime_beta_decay_epochs=60,
+        rime_min_epochs=15,
+        qpa_recent_episodes=10,
+        qpa_epochs=2000,
+        qpa_augment_copies=20,
+        bc_batch_size=sac.batch_size,
+    )
 
 
 def _build() -> dict[tuple[str, str], TaskSpec]:
@@ -96,6 +161,7 @@ def _build() -> dict[tuple[str, str], TaskSpec]:
             reward_learning=RewardLearningConfig(
                 query_every_steps=5000, queries_per_round=10, reward_epochs=10, self_learning_every_steps=1000
             ),
+            method=_metaworld_method(name),
         )
     for name, spec in DMC_TASKS.items():
         tasks[("dmc", name)] = TaskSpec(
@@ -107,6 +173,7 @@ def _build() -> dict[tuple[str, str], TaskSpec]:
             default_feedback=_DMC_FEEDBACK[name],
             sac=_DMC_SAC[name],
             reward_learning=_DMC_REWARD_LEARNING[name],
+            method=_dmc_method(name, _DMC_SAC[name]),
         )
     return tasks
 

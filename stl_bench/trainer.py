@@ -7,6 +7,12 @@ environments, label the transition with the reward SAC trains on, store it. At t
 episode: log it; every `eval_every` steps evaluate; every `checkpoint_every` steps save a checkpoint.
 Checkpoints are taken between episodes (all episodes have a fixed length), so a resumed run
 continues exactly as the uninterrupted one would.
+
+Methods change the loop through these seams (`stl_bench.methods` subclasses this class):
+`_agent_update` (the SAC step once reward learning runs), `_pretraining_update` (a step of the
+state-entropy pre-training), `_learn_reward` / `_relabel` (the reward learners' turn, the replay
+relabelling), `_shape_reward` (the reward SAC sees from r̂ψ and the fitness), and `_setup_method` /
+`_method_state` / `_load_method_state` (a method's own state, in the checkpoints).
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import numpy as np
 import torch
 
 from stl_bench.algorithms import AlgorithmSpec, algorithm_spec
-from stl_bench.config import RunConfig
+from stl_bench.config import RunConfig, config_differences
 from stl_bench.envs.vec import episode_success, make_vec_env
 from stl_bench.replay import ReplayBuffer
 from stl_bench.reward_learning import SeedRewardLearner
@@ -77,6 +83,8 @@ class EpisodeStats:
 class Trainer:
     """Trains one method on one task for several seeds at once (batched networks)."""
 
+    stores_fitness = False  # keep f(s, a) in the replay (for rewards that add it)
+
     def __init__(
         self,
         cfg: RunConfig,
@@ -103,7 +111,9 @@ class Trainer:
         self.eval_env = make_vec_env(self.cfg.suite, self.cfg.task, eval_seeds, env_workers)
         obs_dim, action_dim = self.env.obs_dim, self.env.action_dim
         self.agent = BatchedSAC(self.cfg.sac, self.num_seeds, obs_dim, action_dim, self.device, self.generator)
-        self.replay = ReplayBuffer(self.num_seeds, self.cfg.replay_capacity, obs_dim, action_dim, self.device)
+        self.replay = ReplayBuffer(
+            self.num_seeds, self.cfg.replay_capacity, obs_dim, action_dim, self.device, store_fitness=self.stores_fitness
+        )
         self.reward_learners: list[SeedRewardLearner] = []
         if self.algo.learned_reward:
             self.reward_learners = [
@@ -118,6 +128,7 @@ class Trainer:
         self._last_metrics: dict[str, torch.Tensor] = {}
         self._reward_updates = 0
         self.last_eval: list[dict[str, float]] = []
+        self._setup_method()
         if resume and self.checkpoint_file.exists():
             self.load(self.checkpoint_file)
         self.logger = RunLogger(self.run_dir, self.seeds, self.step if resume else None, tensorboard)
@@ -130,6 +141,9 @@ class Trainer:
         torch.manual_seed(base)
         self.generator = torch.Generator(device=self.device)
         self.generator.manual_seed(int(np.random.SeedSequence(list(self.seeds)).generate_state(1)[0]))
+
+    def _setup_method(self) -> None:
+        """Build a method's own state (called before a checkpoint is loaded); nothing for PEBBLE."""
 
     @property
     def reward_learning_start(self) -> int:
@@ -178,17 +192,18 @@ class Trainer:
         next_obs = torch.as_tensor(result.obs, dtype=torch.float32, device=self.device)
         rm_input = torch.cat([obs, action], dim=-1)
         true_reward = torch.as_tensor(result.reward, dtype=torch.float32, device=self.device)
+        fitness = torch.as_tensor(result.fitness, dtype=torch.float32, device=self.device)
         if self.reward_learners:
-            fitness = torch.as_tensor(result.fitness, dtype=torch.float32, device=self.device)
             done = torch.full((1,), result.episode_done, dtype=torch.bool, device=self.device)
-            stored_reward = torch.empty_like(true_reward)
+            learned_reward = torch.empty_like(true_reward)
             for i, learner in enumerate(self.reward_learners):
                 row = slice(i, i + 1)
                 learner.record(rm_input[row], true_reward[row], fitness[row], done)
-                stored_reward[row] = learner.reward(rm_input[row])
+                learned_reward[row] = learner.reward(rm_input[row])
+            stored_reward = self._shape_reward(learned_reward, fitness)
         else:
             stored_reward = true_reward
-        self.replay.add(obs, action, stored_reward, next_obs, torch.ones_like(true_reward))
+        self.replay.add(obs, action, stored_reward, next_obs, torch.ones_like(true_reward), fitness)
         self._episode.true_return += result.reward
         self._episode.fitness_sum += result.fitness
         self._episode.success_steps += result.success
@@ -203,23 +218,40 @@ class Trainer:
         if self.cfg.unsupervised_steps > 0:
             if step == start:
                 self._learn_reward(step)
-                self.agent.reset_critic()
+                if self.algo.critic_reset:
+                    self.agent.reset_critic()
                 self._last_metrics = self.agent.update_after_reset(self.replay, self.cfg.reset_critic_updates)
             elif step > start:
                 self._learn_reward(step)
-                self._last_metrics = self.agent.update(self.replay, step)
+                self._last_metrics = self._agent_update(step)
             elif step > self.cfg.seed_steps:
-                self._last_metrics = self.agent.update_state_entropy(self.replay, step, self.cfg.entropy_k)
+                self._last_metrics = self._pretraining_update(step)
         elif step >= start:
             self._learn_reward(step)
-            self._last_metrics = self.agent.update(self.replay, step)
+            self._last_metrics = self._agent_update(step)
+
+    def _agent_update(self, step: int) -> dict[str, torch.Tensor]:
+        """The SAC step once reward learning runs: one update on a uniform batch of stored rewards."""
+        return self.agent.update(self.replay, step)
+
+    def _pretraining_update(self, step: int) -> dict[str, torch.Tensor]:
+        """A step of unsupervised pre-training: SAC on the k-NN state-entropy reward."""
+        return self.agent.update_state_entropy(self.replay, step, self.cfg.entropy_k)
 
     def _learn_reward(self, step: int) -> None:
         """Give each seed's reward learner its turn; relabel that seed's replay when its model changed."""
         for i, learner in enumerate(self.reward_learners):
             if learner.maybe_update(step):
-                self.replay.relabel(i, learner.relabel)
+                self._relabel(i)
                 self._reward_updates += 1
+
+    def _relabel(self, seed_index: int) -> None:
+        """Rewrite the stored rewards of one seed with its current reward model."""
+        self.replay.relabel(seed_index, self.reward_learners[seed_index].relabel)
+
+    def _shape_reward(self, learned_reward: torch.Tensor, fitness: torch.Tensor) -> torch.Tensor:
+        """The reward SAC trains on, from r̂ψ (S,) or (S, B) and the fitness of the same steps: r̂ψ itself."""
+        return learned_reward
 
     def _end_episode(self) -> None:
         self.episodes += 1
@@ -295,8 +327,16 @@ class Trainer:
             "cuda_rng": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None,
             "numpy_rng": np.random.get_state(),
             "python_rng": random.getstate(),
+            "method": self._method_state(),
             "git_commit": git_commit(),
         }
+
+    def _method_state(self) -> dict[str, Any]:
+        """A method's own state for the checkpoint (empty for PEBBLE)."""
+        return {}
+
+    def _load_method_state(self, state: dict[str, Any]) -> None:
+        """Restore what `_method_state` saved."""
 
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -308,8 +348,9 @@ class Trainer:
         state = torch.load(path, map_location="cpu", weights_only=False)
         if state["seeds"] != list(self.seeds):
             raise ValueError(f"checkpoint {path} is for seeds {state['seeds']}, not {list(self.seeds)}")
-        if state["config"] != self.cfg.to_dict():
-            raise ValueError(f"checkpoint {path} was made with a different configuration; see its config.json")
+        differing = config_differences(state["config"], self.cfg)
+        if differing:
+            raise ValueError(f"checkpoint {path} was made with a different configuration ({differing}); see its config.json")
         self.step = int(state["step"])
         self.episodes = int(state["episodes"])
         self._reward_updates = int(state["reward_updates"])
@@ -325,6 +366,7 @@ class Trainer:
             torch.cuda.set_rng_state_all(state["cuda_rng"])
         np.random.set_state(state["numpy_rng"])
         random.setstate(state["python_rng"])
+        self._load_method_state(state.get("method", {}))
         self._needs_reset = True
 
     def close(self) -> None:
