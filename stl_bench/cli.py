@@ -1,4 +1,5 @@
-"""`stl-bench`: run a benchmark (`run`), list tasks and methods (`list`), summarise runs (`report`)."""
+"""`stl-bench`: run a benchmark (`run`), run a resumable grid of runs (`sweep`), list tasks and methods
+(`list`), summarise runs (`report`)."""
 
 from __future__ import annotations
 
@@ -71,6 +72,15 @@ def build_parser() -> argparse.ArgumentParser:
                      help="CPU threads for torch (default 1: the networks' many small ops lose to thread hand-offs)")
     run.add_argument("--no-tensorboard", action="store_true", help="write JSONL logs only")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--label", default=None, help="the method's name in reports (default: derived from the options)")
+
+    sweep = sub.add_parser("sweep", help="run a grid of (task, method, seed, option) runs from a TOML file, resumably")
+    sweep.add_argument("config", type=Path, help="sweep file (format: docs/stl_bench.md, examples in stl_bench/sweeps/)")
+    sweep.add_argument("--workers", type=int, default=None, help="runs in parallel (default: the file's `workers`)")
+    sweep.add_argument("--time-budget-min", type=float, default=None,
+                       help="stop after this many minutes (runs checkpoint; call again to continue)")
+    sweep.add_argument("--device", default=None, help="torch device for every run (default: the file's, else auto)")
+    sweep.add_argument("--dry-run", action="store_true", help="list the runs and their state, run nothing")
 
     sub.add_parser("list", help="list suites, tasks (with their fitness functions) and methods")
 
@@ -83,24 +93,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _resolve_run_config(args: argparse.Namespace):
+def resolve_run_config(
+    suite: str,
+    task: str,
+    algo: str,
+    steps: int,
+    feedback: int = -1,
+    mistake: float = 0.0,
+    eval_every: int = 10_000,
+    eval_episodes: int = 10,
+    checkpoint_every: int = 50_000,
+    overrides: Sequence[str] = (),
+):
+    """The resolved `RunConfig` of `stl-bench run`'s options; a bad value is a UserError naming it."""
     from stl_bench.algorithms import algorithm_spec
     from stl_bench.config import RunConfig, apply_overrides
     from stl_bench.reward_learning import core_config
 
     try:
         cfg = RunConfig(
-            suite=args.suite,
-            task=args.task,
-            algo=args.algo,
-            total_steps=args.steps,
-            feedback=args.feedback,
-            mistake=args.mistake,
-            eval_every=args.eval_every,
-            eval_episodes=args.eval_episodes,
-            checkpoint_every=args.checkpoint_every,
+            suite=suite,
+            task=task,
+            algo=algo,
+            total_steps=steps,
+            feedback=feedback,
+            mistake=mistake,
+            eval_every=eval_every,
+            eval_episodes=eval_episodes,
+            checkpoint_every=checkpoint_every,
         ).resolved()
-        cfg = apply_overrides(cfg, args.overrides)
+        cfg = apply_overrides(cfg, overrides)
         if algorithm_spec(cfg.algo).learned_reward:
             core_config(cfg, seed=0)  # the STL-PbRL core validates its settings (e.g. selection scheme)
         return cfg
@@ -108,12 +130,19 @@ def _resolve_run_config(args: argparse.Namespace):
         raise UserError(str(err)) from err
 
 
+def _resolve_run_config(args: argparse.Namespace):
+    return resolve_run_config(
+        args.suite, args.task, args.algo, args.steps, args.feedback, args.mistake, args.eval_every,
+        args.eval_episodes, args.checkpoint_every, args.overrides,
+    )  # fmt: skip
+
+
 def default_run_dir(out: Path, cfg) -> Path:
     name = cfg.algo if cfg.algo == "sac" else f"{cfg.algo}-fb{cfg.feedback}-eps{cfg.mistake:g}"
     return out / f"{cfg.suite}-{cfg.task}" / name
 
 
-def _prepare_run_dir(run_dir: Path, cfg, seeds: tuple[int, ...], resume: bool) -> None:
+def _prepare_run_dir(run_dir: Path, cfg, seeds: tuple[int, ...], resume: bool, label: str | None = None) -> None:
     from stl_bench.config import config_differences
     from stl_bench.trainer import git_commit
 
@@ -129,6 +158,8 @@ def _prepare_run_dir(run_dir: Path, cfg, seeds: tuple[int, ...], resume: bool) -
         return
     run_dir.mkdir(parents=True, exist_ok=True)
     meta = {"config": cfg.to_dict(), "seeds": list(seeds), "git_commit": git_commit(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    if label:
+        meta["label"] = label
     config_file.write_text(json.dumps(meta, indent=1, sort_keys=True) + "\n")
 
 
@@ -143,7 +174,7 @@ def _run(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.torch_threads)
     cfg = _resolve_run_config(args)
     run_dir = args.run_dir or default_run_dir(args.out, cfg)
-    _prepare_run_dir(run_dir, cfg, args.seeds, args.resume)
+    _prepare_run_dir(run_dir, cfg, args.seeds, args.resume, args.label)
     groups = [args.seeds] if args.seed_mode == "batched" else [(s,) for s in args.seeds]
     budget_s = None if args.time_budget_min is None else 60.0 * args.time_budget_min
     started = time.monotonic()
@@ -218,11 +249,24 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from stl_bench.sweep import SweepError, load_sweep, run_sweep
+
+    try:
+        sweep = load_sweep(args.config)
+        return run_sweep(sweep, workers=args.workers, time_budget_min=args.time_budget_min, device=args.device,
+                         dry_run=args.dry_run)  # fmt: skip
+    except SweepError as err:
+        raise UserError(str(err)) from err
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         if args.command == "run":
             return _run(args)
+        if args.command == "sweep":
+            return _sweep(args)
         if args.command == "list":
             return _list()
         return _report(args)

@@ -3,7 +3,10 @@
 
 A run directory holds `config.json` and `seed<N>/metrics.jsonl`; the value of a seed is its last
 evaluation. Meta-world is scored by success rate (%), DMControl by fitness (the paper's "episode
-target value"), unless `metric` says otherwise.
+target value"), unless `metric` says otherwise. A run is labelled by the label it was given
+(`stl-bench run --label`, which sweeps set), else by its method (+ W for mrn-fitness, + fbN / epsX
+where runs of a suite differ in feedback or mistake rate); runs with the same label on the same task
+(one run per seed, as a sweep's "separate" seed mode makes) are merged into one method.
 """
 
 from __future__ import annotations
@@ -39,9 +42,15 @@ class RunCurves:
     steps: np.ndarray  # (T,) evaluation steps present for every seed
     values: dict[str, np.ndarray]  # metric -> (seeds, T)
     seeds: tuple[int, ...]
+    given_label: str | None = None  # `stl-bench run --label`
+    fitness_weight: float | None = None  # mrn-fitness's W
 
     def label(self, distinguish_feedback: bool, distinguish_mistake: bool) -> str:
+        if self.given_label:
+            return self.given_label
         label = self.algo
+        if self.algo == "mrn-fitness" and self.fitness_weight is not None:
+            label += f" W{self.fitness_weight:g}"
         if distinguish_feedback:
             label += f" fb{self.feedback}"
         if distinguish_mistake:
@@ -64,7 +73,29 @@ def load_run(run_dir: Path) -> RunCurves:
         metric: np.array([[per_seed[s][step][metric] for step in common] for s in seeds])
         for metric in ("success_rate", "fitness", "true_return")
     }
-    return RunCurves(cfg["suite"], cfg["task"], cfg["algo"], cfg["feedback"], cfg["mistake"], np.array(common), values, seeds)
+    weight = (cfg.get("method") or {}).get("fitness_weight")
+    return RunCurves(
+        cfg["suite"], cfg["task"], cfg["algo"], cfg["feedback"], cfg["mistake"], np.array(common), values, seeds,
+        given_label=meta.get("label"), fitness_weight=weight,
+    )  # fmt: skip
+
+
+def merge_runs(runs: Sequence[RunCurves], label: str) -> RunCurves:
+    """One method from several runs of it on one task (disjoint seeds), on their common evaluation steps."""
+    if len(runs) == 1:
+        return runs[0]
+    seeds = [seed for run in runs for seed in run.seeds]
+    if len(set(seeds)) != len(seeds):
+        raise ReportError(f"runs labelled {label!r} on {runs[0].task} share seeds {sorted(seeds)}: label them apart")
+    common = sorted(set.intersection(*(set(run.steps.tolist()) for run in runs)))
+    columns = [[int(np.flatnonzero(run.steps == step)[0]) for step in common] for run in runs]
+    values = {
+        metric: np.concatenate([run.values[metric][:, cols] for run, cols in zip(runs, columns)])
+        for metric in runs[0].values
+    }
+    first = runs[0]
+    return RunCurves(first.suite, first.task, first.algo, first.feedback, first.mistake, np.array(common), values,
+                     tuple(seeds), first.given_label, first.fitness_weight)  # fmt: skip
 
 
 def welch_t_test(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
@@ -90,11 +121,13 @@ def build_report(
     run_dirs: Sequence[Path],
     out_dir: Path,
     metric: str = "auto",
-    welch: tuple[str, str] | None = None,
+    welch: tuple[str, str] | Sequence[tuple[str, str]] | None = None,
 ) -> str:
-    """Write `report.md` and one `curves-<suite>-<task>.png` per task into `out_dir`; return the Markdown."""
+    """Write `report.md` and one `curves-<suite>-<task>.png` per task into `out_dir`; return the Markdown.
+    `welch`: one pair of method labels, or several, each tested on every task."""
     if metric not in METRICS:
         raise ReportError(f"metric must be one of {list(METRICS)}, got {metric!r}")
+    pairs = [] if welch is None else [tuple(welch)] if isinstance(welch[0], str) else [tuple(p) for p in welch]
     runs = [load_run(Path(d)) for d in run_dirs]
     out_dir.mkdir(parents=True, exist_ok=True)
     tasks = sorted({(r.suite, r.task) for r in runs})
@@ -107,29 +140,32 @@ def build_report(
         key = _metric_for(suite, metric)
         multi_fb = len({r.feedback for r in suite_runs if r.algo != "sac"}) > 1
         multi_eps = len({r.mistake for r in suite_runs if r.algo != "sac"}) > 1
-        labels = sorted({r.label(multi_fb, multi_eps) for r in suite_runs})
+        grouped: dict[tuple[str, str], list[RunCurves]] = {}
+        for run in suite_runs:
+            grouped.setdefault((run.task, run.label(multi_fb, multi_eps)), []).append(run)
+        merged = {group: merge_runs(members, group[1]) for group, members in grouped.items()}
+        labels = sorted({label for _, label in merged})
         title = "Meta-world" if suite == "metaworld" else "DMControl"
         lines += [f"## {title}: {_METRIC_LABEL[key]} at the last evaluation (mean ± std over seeds)", ""]
         lines += ["| task | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
         for task in suite_tasks:
             cells = []
             for label in labels:
-                match = [r for r in suite_runs if r.task == task and r.label(multi_fb, multi_eps) == label]
-                if not match:
+                run = merged.get((task, label))
+                if run is None:
                     cells.append("—")
                     continue
-                run = match[0]
                 final = run.values[key][:, -1]
                 cells.append(f"{_mean_std(final)} (n={len(run.seeds)}, {int(run.steps[-1])} steps)")
             lines.append(f"| {task} | " + " | ".join(cells) + " |")
         lines.append("")
         for task in suite_tasks:
-            task_runs = {r.label(multi_fb, multi_eps): r for r in suite_runs if r.task == task}
+            task_runs = {label: run for (t, label), run in merged.items() if t == task}
             png = out_dir / f"curves-{suite}-{task}.png"
             _plot_curves(task_runs, key, f"{title} {task}", png)
             lines += [f"![{task}]({png.name})", ""]
-            if welch is not None:
-                lines += _welch_lines(task, task_runs, key, welch)
+            for pair in pairs:
+                lines += _welch_lines(task, task_runs, key, pair)
     markdown = "\n".join(lines)
     (out_dir / "report.md").write_text(markdown + "\n")
     return markdown
