@@ -63,7 +63,7 @@ def measure(suite: str, task: str, algo: str, seeds: int, warmup: int, steps: in
     import torch
 
     from stl_bench.config import RunConfig, apply_overrides
-    from stl_bench.trainer import Trainer
+    from stl_bench.methods import make_trainer
 
     episode = 500 if suite == "metaworld" else 1000
     far = episode * (1 + (warmup + steps) // episode)  # no evaluation or checkpoint inside the timing
@@ -72,7 +72,8 @@ def measure(suite: str, task: str, algo: str, seeds: int, warmup: int, steps: in
                  "reset_critic_updates=10", f"reward_learning.query_every_steps={max(steps // 4, 1)}"]  # fmt: skip
     cfg = apply_overrides(cfg, overrides + (SMALL if sizes == "small" else []))
     with tempfile.TemporaryDirectory() as run_dir:
-        trainer = Trainer(cfg, list(range(seeds)), Path(run_dir), device=device, tensorboard=False, env_workers=env_workers if seeds > 1 else 0)
+        trainer = make_trainer(cfg, list(range(seeds)), Path(run_dir), device=device, tensorboard=False,
+                               env_workers=env_workers if seeds > 1 else 0)  # fmt: skip
         trainer.train(until_step=warmup)
         if trainer.device.type == "cuda":
             torch.cuda.synchronize()
