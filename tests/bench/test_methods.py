@@ -113,3 +113,29 @@ def test_resumed_method_run_equals_uninterrupted_run(algo):
     _assert_same(a, b)
     lines = lambda run_dir: (run_dir / "seed0" / "metrics.jsonl").read_text()  # noqa: E731
     assert lines(straight.run_dir) == lines(resumed_dir)
+
+
+def test_a_run_saved_before_the_method_section_still_resumes():
+    """Run directories and checkpoints written before `method` existed describe the same run today
+    (the section takes the task's defaults); a changed method setting is a difference."""
+    import dataclasses
+
+    from stl_bench.config import config_differences
+    from tests.bench.methods_runs import method_config
+
+    cfg = method_config("metaworld", METAWORLD_TASK, "pebble")
+    saved = cfg.to_dict()
+    saved.pop("method")
+    assert config_differences(saved, cfg) == []
+    changed = dataclasses.replace(cfg, method=dataclasses.replace(cfg.method, fitness_weight=2.0))
+    assert config_differences(saved, changed) == ["method"]
+
+
+def test_list_shows_every_method(capsys):
+    from stl_bench.algorithms import ALGORITHMS
+    from stl_bench.cli import main
+
+    assert main(["list"]) == 0
+    listed = capsys.readouterr().out
+    for name in ALGORITHMS:
+        assert f"  {name} " in listed
