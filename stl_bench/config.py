@@ -117,7 +117,7 @@ def _validate_method(method: MethodConfig, segment_steps: int, family: str) -> N
     """Method settings that would fail deep inside a run: checked up front, naming the key; the crop
     lengths only for the method that crops (they depend on the segment length)."""
     positive = (
-        "surf_unlabelled_ratio", "surf_unlabelled_batch_factor", "surf_epochs", "mrn_meta_every_steps",
+        "surf_unlabelled_ratio", "surf_unlabelled_batch_factor", "surf_epochs", "surf_unlabelled_capacity", "mrn_meta_every_steps",
         "rime_beta_decay_epochs", "rime_warm_start_steps", "qpa_recent_episodes", "qpa_ensemble_size",
         "qpa_epochs", "bc_batch_size",
     )  # fmt: skip

@@ -209,8 +209,8 @@ def load_sweep(path: Path) -> Sweep:
     if workers < 1:
         raise SweepError(f"workers must be an integer >= 1, got {workers}")
     budget = data.get("time_budget_min")
-    if budget is not None and (_typed(budget, (int, float), "time_budget_min", "a number of minutes") < 0):
-        raise SweepError(f"time_budget_min must be >= 0, got {budget}")
+    if budget is not None and (_typed(budget, (int, float), "time_budget_min", "a number of minutes") <= 0):
+        raise SweepError(f"time_budget_min must be > 0 minutes (leave it out for no budget), got {budget}")
     welch = data.get("welch")
     if welch is not None:
         if not (isinstance(welch, list) and len(welch) == 2 and all(m in methods for m in welch)):
@@ -358,6 +358,8 @@ def run_sweep(
     if workers < 1:
         raise SweepError(f"--workers must be >= 1, got {workers}")
     budget = sweep.time_budget_min if time_budget_min is None else time_budget_min
+    if budget is not None and budget <= 0:
+        raise SweepError(f"--time-budget-min must be > 0 minutes, got {budget}")
     device = device or sweep.device
     state_path = sweep.out / STATE_FILE
     if dry_run:
@@ -386,7 +388,7 @@ def _run_queue(
     queue = [job for job in jobs if states.get(job.name, {}).get("status") != "done"]
     echo(f"[{_now()}] sweep {sweep.path}: {len(jobs)} runs, {len(jobs) - len(queue)} done, {len(queue)} to go, "
          f"{workers} in parallel" + (f", {budget_min:g} min budget" if budget_min else ""))  # fmt: skip
-    deadline = None if not budget_min else time.monotonic() + 60.0 * budget_min
+    deadline = None if budget_min is None else time.monotonic() + 60.0 * budget_min
     running: dict[str, _Running] = {}
     failed: list[str] = []
     setup = _child_setup(os.getpid())

@@ -46,6 +46,7 @@ class MethodConfig:
     surf_unlabelled_batch_factor: int = 4  # mu: unlabelled batch = mu x labelled batch
     surf_crop_window_steps: int = 5  # dataaug_window = crop_range: stored margin and crop-length spread
     surf_epochs: int = 20  # reward_update: ceil(epochs x labelled pairs / 128) gradient steps per round
+    surf_unlabelled_capacity: int = 50_000  # FIFO cap on kept unlabelled pairs (only quadruped's 100k reach it)
     # MRN (Liu et al. 2022; its train_MRN.py)
     mrn_meta_every_steps: int = 5000  # num_meta_steps: bi-level update period while feedback remains
     mrn_outer_weight: float = 0.1  # outer_weight

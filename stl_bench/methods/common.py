@@ -15,8 +15,7 @@ from dataclasses import dataclass
 
 import torch
 
-from go1_stl.pbrl import LABEL_SKIP, STLPbRL, STLPbRLCfg, SegmentBatch, select_queries
-from go1_stl.pbrl.buffers import LabelledPairs
+from go1_stl.pbrl import LABEL_SKIP, LabelledPairs, STLPbRL, STLPbRLCfg, SegmentBatch, select_queries
 
 
 @dataclass

@@ -46,7 +46,7 @@ class LossStatistics:
         if values.numel() == 0:
             return
         batch_mean = float(values.mean())
-        batch_var = float(values.var(unbiased=False))
+        batch_var = float(values.var(correction=0))
         batch_count = values.numel()
         delta = batch_mean - self.mean
         total = self.count + batch_count

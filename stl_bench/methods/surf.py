@@ -5,7 +5,8 @@ preference-based RL", ICLR 2022), as its public code runs it (`reward_model_semi
 - Queries are stored with a margin of w = 5 steps on both sides (H + 2w steps); the teacher labels, and
   the selection scores, the central H steps.
 - Every round also draws `surf_unlabelled_ratio` x (queries asked) unlabelled pairs uniformly from the
-  ring into an unlabelled store (10 per query on Meta-world, 100 on DMControl).
+  ring into an unlabelled store (10 per query on Meta-world, 100 on DMControl; the store keeps the
+  most recent `surf_unlabelled_capacity` = 50000 pairs, which only quadruped's 1000 x 100 exceeds).
 - Training after a round: ceil(epochs x labelled / 128) gradient steps, no early stop. Each step, per
   ensemble member, a batch of 128 labelled pairs and mu x 128 unlabelled pairs (mu = 4). Unlabelled pairs
   get the member's own prediction on their central H steps as pseudo-label, kept only where its
@@ -20,8 +21,7 @@ import math
 
 import torch
 
-from go1_stl.pbrl import LABEL_SIGMA0, LABEL_SIGMA1, LABEL_SKIP, STLPbRLCfg, preference_loss
-from go1_stl.pbrl.buffers import LabelledPairs
+from go1_stl.pbrl import LABEL_SIGMA0, LABEL_SIGMA1, LABEL_SKIP, LabelledPairs, STLPbRLCfg, preference_loss
 from stl_bench.methods.common import AnsweredQueries, MethodCore, crop_masks, member_batch_indices
 from stl_bench.tasks import MethodConfig
 
@@ -62,7 +62,8 @@ class SURFCore(MethodCore):
         self.query_margin_steps = settings.surf_crop_window_steps
         budget = max(cfg.teacher.feedback_budget, 1)
         self.wide_labelled = LabelledPairs(budget, self.stored_steps, self.input_dim, self.device)
-        self.unlabelled = LabelledPairs(budget * settings.surf_unlabelled_ratio, self.stored_steps, self.input_dim, self.device)
+        unlabelled = min(budget * settings.surf_unlabelled_ratio, settings.surf_unlabelled_capacity)
+        self.unlabelled = LabelledPairs(unlabelled, self.stored_steps, self.input_dim, self.device)
         self.train_generator = torch.Generator().manual_seed(cfg.seed + 5)
 
     def store_answered(self, answered: AnsweredQueries) -> None:
