@@ -6,19 +6,33 @@
     obs, reward, done, extras = env.step(actions)
 
 `docs/sim.md` documents the contract (tensors and shapes), the config keys and the design.
+The names below load lazily, so `import sim.bridge` (C MuJoCo only) does not pull in torch or Warp.
 """
 
-from sim.config import EnvConfigError, Go1EnvCfg, RandItem, apply_overrides, validate
-from sim.env import CRITIC_OBS_DIM, Go1Env
-from sim.rewards import TERM_NAMES
+from __future__ import annotations
 
-__all__ = [
-    "CRITIC_OBS_DIM",
-    "EnvConfigError",
-    "Go1Env",
-    "Go1EnvCfg",
-    "RandItem",
-    "TERM_NAMES",
-    "apply_overrides",
-    "validate",
-]
+import importlib
+from typing import Any
+
+_EXPORTS: dict[str, str] = {
+    "CRITIC_OBS_DIM": "sim.env",
+    "Go1Env": "sim.env",
+    "EnvConfigError": "sim.config",
+    "Go1EnvCfg": "sim.config",
+    "RandItem": "sim.config",
+    "apply_overrides": "sim.config",
+    "validate": "sim.config",
+    "TERM_NAMES": "sim.rewards",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'sim' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

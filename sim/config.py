@@ -46,6 +46,9 @@ class SimCfg:
     """Constraint rows allocated per world (3 per elliptic contact + 12 joint friction-loss + limits)."""
     cuda_graph: bool = True
     """On CUDA, capture the step as CUDA graphs (off: run eagerly, for debugging)."""
+    deterministic: bool = False
+    """Make MJWarp bitwise reproducible on CUDA (no order-dependent atomics; slower). Off, worlds
+    that are close to a bifurcation (contact making/breaking) can diverge between two identical runs."""
     torch_compile: bool = False
     """On CUDA, fuse the torch parts with torch.compile before capturing them (experimental)."""
     contact_force_threshold_n: float = 1.0

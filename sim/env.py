@@ -73,7 +73,7 @@ from robots.go1 import load_scene
 from sim import rewards as reward_terms
 from sim.config import EnvConfigError, Go1EnvCfg, validate
 from sim.contacts import GEOM_NONE, GEOM_TRUNK, GEOM_UNDESIRED, launch_contact_summary
-from sim.randomization import NUM_PARAMS, PARAM_LAYOUT, ModelIds, ModelViews, Randomizer
+from sim.randomization import NUM_PARAMS, ModelIds, ModelViews, Randomizer
 from sim.terrain import (
     SlopeCurriculum,
     body_z_row,
@@ -254,6 +254,7 @@ class Go1Env(VecEnv):
             # Fixed-iteration solving is intended here (RL steps); keep the overflow warnings that
             # mean a buffer is too small (contacts, constraints).
             self.model.opt.warn_overflow &= ~int(mjw.OverflowType.ITERATIONS | mjw.OverflowType.LS_ITERATIONS)
+            self.model.opt.deterministic = bool(s.deterministic)
             self.model.opt.gravity = wp.array(np.tile(self.mj_model.opt.gravity, (n, 1)).astype(np.float32), dtype=wp.vec3)
             self.data = mjw.make_data(self.mj_model, nworld=n, nconmax=s.nconmax, njmax=s.njmax)
             self._wp_foot_force = wp.zeros((n, 4), dtype=wp.vec3)
@@ -772,7 +773,9 @@ class Go1Env(VecEnv):
             post()
         # Capture on a side stream (capturing the legacy default stream is not allowed); the graph
         # is launched on the torch stream of the step, ordered with the torch graphs.
+        self._physics()  # load / compile every Warp module before capturing
         side = wp.stream_from_torch(stream)
+        side.wait_stream(self._wp_stream)
         with wp.ScopedDevice(self._wp_device), wp.ScopedStream(side, sync_enter=False):
             with wp.ScopedCapture(device=self._wp_device, stream=side) as capture:
                 self._physics_launches()
