@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import contextlib
+import logging
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -75,6 +77,17 @@ def _export_modules(policy):
     return module, module, False
 
 
+@contextlib.contextmanager
+def _quiet_logger(name: str):
+    logger = logging.getLogger(name)
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
 def export_policy(policy, out_dir: Path | str, *, target: dict, run_info: dict | None = None) -> ExportPaths:
     """Write policy.onnx, policy.pt and policy.json to `out_dir`; checks ONNX against torch."""
     import torch
@@ -94,8 +107,9 @@ def export_policy(policy, out_dir: Path | str, *, target: dict, run_info: dict |
         raise PolicyFileError(f"policy maps (1, {POLICY_OBS_DIM}) to {shape}, expected (1, {ACTION_DIM})")
 
     paths = ExportPaths(out / ONNX_FILE, out / TORCHSCRIPT_FILE, out / SIDECAR_FILE)
-    with warnings.catch_warnings():
-        # torch 2.13 announces the deprecation of TorchScript and of a pytree class on every call.
+    with warnings.catch_warnings(), _quiet_logger("torch.onnx"):
+        # torch 2.13 announces the deprecation of TorchScript and of a pytree class on every call,
+        # and the ONNX exporter logs one line per torchvision operator it cannot find (we use none).
         warnings.filterwarnings("ignore", message=r"`torch\.jit\.", category=DeprecationWarning)
         warnings.filterwarnings("ignore", message=r".*LeafSpec", category=FutureWarning)
         torch.onnx.export(
