@@ -60,10 +60,14 @@ from dataclasses import dataclass
 from typing import Callable
 
 import mujoco
-import mujoco_warp as mjw
-import numpy as np
-import torch
 import warp as wp
+
+# Before mujoco_warp initialises Warp: no start-up banner and no line per kernel module load.
+wp.config.log_level = wp.LOG_WARNING
+
+import mujoco_warp as mjw  # noqa: E402
+import numpy as np
+import torch  # noqa: E402
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
