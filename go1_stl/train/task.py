@@ -79,9 +79,11 @@ def rm_input(env, default_joint_pos: torch.Tensor, actions: torch.Tensor | None)
 
 def teacher_reward(env, cfg: TrainCfg) -> torch.Tensor:
     """(N,) the scripted teacher's per-step ground truth: height and orientation terms."""
+    from sim import rewards
+
     return (
-        cfg.reward.teacher_height_weight * env.reward_term("base_height_l2")
-        + cfg.reward.teacher_orientation_weight * env.reward_term("orientation_l2")
+        cfg.reward.teacher_height_weight * rewards.base_height_l2(env)
+        + cfg.reward.teacher_orientation_weight * rewards.orientation_l2(env)
     )
 
 

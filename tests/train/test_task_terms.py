@@ -1,0 +1,69 @@
+"""The teacher reward, the fitness and the oracle's reward composition on posed robots, against
+hand-computed values (Appendix C of the paper)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from go1_stl.targets import resolve_target
+from go1_stl.train import task
+from go1_stl.train.config import TrainCfg, resolve_config
+from robots.go1 import constants as robot
+
+HEIGHT_W, ORIENTATION_W = 100.0, 10.0  # RewardCfg defaults, written out for the hand computation
+HALF_LENGTH_M = robot.CORNER_POS_TRUNK_M[0][0]  # 0.1881
+
+
+def posed_env(cfg: TrainCfg, target_name: str, poses: list[tuple[float, float]]):
+    """One world per (height_m, pitch_deg) pose, trunk at the origin of its ground frame."""
+    from sim import Go1Env, Go1EnvCfg, apply_overrides
+
+    target = resolve_target(target_name)
+    overrides = task.env_overrides(cfg, target)
+    overrides.update({"num_envs": len(poses), "randomization.enabled": False, "noise.enabled": False,
+                      "terrain.slope_deg_range": (target.slope_deg, target.slope_deg), "terrain.curriculum": False})
+    env = Go1Env(apply_overrides(Go1EnvCfg(), overrides), verbose=False)
+    for i, (height_m, pitch_deg) in enumerate(poses):
+        half = -0.5 * math.radians(pitch_deg)  # nose up = negative rotation about y
+        env.qpos[i, :7] = torch.tensor([0.0, 0.0, height_m, math.cos(half), 0.0, math.sin(half), 0.0])
+    env.update_measurements()
+    return env
+
+
+@pytest.fixture(scope="module")
+def cfg() -> TrainCfg:
+    return resolve_config(TrainCfg(), {"preset": "tiny", "device": "cpu", "mode": "oracle"}, cuda_available=False)
+
+
+def test_teacher_and_fitness_on_flat_ground(cfg):
+    # level at 0.20 m | pitched 30 deg nose up at 0.20 m | level but 5 cm too low
+    env = posed_env(cfg, "height20", [(0.20, 0.0), (0.20, 30.0), (0.15, 0.0)])
+    pitched_sq = (0.0 - math.sin(math.radians(30))) ** 2 + (1.0 - math.cos(math.radians(30))) ** 2  # |g - g*|^2
+    expected_teacher = [0.0, -ORIENTATION_W * pitched_sq, -HEIGHT_W * 0.05**2]  # 0, -2.679, -0.25
+    expected_fitness = [0.0, -HALF_LENGTH_M * math.sin(math.radians(30)), -0.05]  # corners +-0.094 m, all -0.05 m
+    torch.testing.assert_close(task.teacher_reward(env, cfg), torch.tensor(expected_teacher), atol=1e-5, rtol=0)
+    torch.testing.assert_close(task.fitness(env), torch.tensor(expected_fitness), atol=1e-5, rtol=0)
+
+
+def test_slope30_measures_against_the_slope(cfg):
+    """Trunk parallel to a 30 deg slope at 0.20 m: no teacher penalty and no corner error, while the
+    IMU's projected gravity shows the 30 deg; a trunk level in the world is 30 deg off."""
+    env = posed_env(cfg, "slope30", [(0.20, 0.0), (0.20, -30.0)])
+    torch.testing.assert_close(env.projected_gravity[0], torch.tensor([-0.5, 0.0, -math.cos(math.radians(30))]),
+                               atol=1e-5, rtol=0)
+    assert abs(float(task.teacher_reward(env, cfg)[0])) < 1e-6
+    assert abs(float(task.fitness(env)[0])) < 1e-6
+    assert float(task.fitness(env)[1]) == pytest.approx(-HALF_LENGTH_M * 0.5, abs=1e-5)
+
+
+def test_oracle_weights_are_the_teacher_reward(cfg):
+    weights = task.env_overrides(cfg, resolve_target("height20"))["rewards.weights"]
+    assert weights["base_height_l2"] == cfg.reward.style_weight * HEIGHT_W
+    assert weights["orientation_l2"] == cfg.reward.style_weight * ORIENTATION_W
+    learned = resolve_config(TrainCfg(), {"preset": "tiny", "device": "cpu", "mode": "stl"}, cuda_available=False)
+    weights = task.env_overrides(learned, resolve_target("height20"))["rewards.weights"]
+    assert weights["base_height_l2"] == 0.0 and weights["orientation_l2"] == 0.0, "learned modes see posture only through r̂"
+    assert weights["track_lin_vel_xy_exp"] == 1.0 and weights["action_rate_l2"] == -0.01
