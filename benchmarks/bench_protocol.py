@@ -118,7 +118,8 @@ def run_overhead(args: argparse.Namespace) -> int:
     """Table VIII: each base / STL-variant pair for the same steps, one run at a time; JSON + Markdown."""
     import torch
 
-    from benchmarks.bench_throughput import cpu_model, git_commit, machine_name
+    from benchmarks.bench_throughput import machine_name
+    from benchmarks.provenance import cpu_model, git_commit
     from stl_bench.overhead import PAIRS, measure_overhead, overhead_table
 
     torch.set_num_threads(args.torch_threads)

@@ -19,7 +19,6 @@ import json
 import os
 import platform
 import re
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,18 +27,12 @@ from pathlib import Path
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
+from benchmarks.provenance import cpu_model, git_commit  # noqa: E402
+
 SMALL = ["sac.hidden_dim=64", "sac.hidden_depth=2", "sac.batch_size=128",
          "reward_learning.reward_hidden_dim=64", "reward_learning.reward_hidden_depth=2"]  # fmt: skip
 
 
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def machine_name(device: str) -> str:
@@ -50,11 +43,6 @@ def machine_name(device: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "-", raw).strip("-").lower()
 
 
-def git_commit() -> str | None:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
 
 
 def measure(suite: str, task: str, algo: str, seeds: int, warmup: int, steps: int, device: str, sizes: str, env_workers: int = 0) -> dict:

@@ -22,7 +22,6 @@ import os
 import platform
 import re
 import shlex
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -35,6 +34,7 @@ import mujoco_warp as mjw  # noqa: E402
 import torch  # noqa: E402
 import warp as wp  # noqa: E402
 
+from benchmarks.provenance import git_commit  # noqa: E402
 from sim import Go1Env, Go1EnvCfg, apply_overrides  # noqa: E402
 
 
@@ -58,13 +58,6 @@ def card_name(device: str) -> str:
     return platform.processor() or platform.machine() or "cpu"
 
 
-def commit() -> str:
-    if os.environ.get("GO1_STL_COMMIT"):
-        return os.environ["GO1_STL_COMMIT"]
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def sync(device: str) -> None:
@@ -189,7 +182,7 @@ def main(argv=None) -> int:
     result = {
         "card": card,
         "date": datetime.date.today().isoformat(),
-        "commit": commit(),
+        "commit": git_commit(),
         "command": " ".join(["python benchmarks/env_throughput.py", *(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))]),
         "decimation": args.decimation,
         "torch": torch.__version__,

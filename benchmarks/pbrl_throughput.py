@@ -22,7 +22,6 @@ import platform
 import re
 import shlex
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -32,6 +31,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import torch  # noqa: E402
+
+from benchmarks.provenance import git_commit  # noqa: E402
 
 from go1_stl.pbrl import (  # noqa: E402
     BufferCfg,
@@ -75,13 +76,6 @@ def card_name(device: torch.device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
 
 
-def commit() -> str:
-    if os.environ.get("GO1_STL_COMMIT"):
-        return os.environ["GO1_STL_COMMIT"]
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def timed(fn: Callable[[], object], device: torch.device, repeats: int, warmup: int = 1) -> list[float]:
@@ -217,7 +211,7 @@ def main(argv: list[str] | None = None) -> int:
             "load_average_1min": os.getloadavg()[0],
         },
         "date": datetime.date.today().isoformat(),
-        "commit": commit(),
+        "commit": git_commit(),
         "command": " ".join(["python benchmarks/pbrl_throughput.py", *(shlex.quote(a) for a in (argv if argv is not None else sys.argv[1:]))]),
         "torch": torch.__version__,
         "config": {

@@ -22,8 +22,6 @@ import argparse
 import datetime as dt
 import json
 import math
-import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -31,18 +29,12 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks.provenance import git_commit  # noqa: E402
 from go1_stl.evaluate import EvalCfg, evaluate  # noqa: E402
 from go1_stl.train.config import TrainCfg, resolve_config  # noqa: E402
 from go1_stl.train.trainer import Trainer, resume_config  # noqa: E402
 
 
-def commit() -> str:
-    if os.environ.get("GO1_STL_COMMIT"):
-        return os.environ["GO1_STL_COMMIT"]
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def card_name() -> str:
@@ -82,7 +74,7 @@ def main() -> int:
     result = {
         "card": card_name(),
         "date": dt.date.today().isoformat(),
-        "commit": commit(),
+        "commit": git_commit(),
         "command": "python " + " ".join(sys.argv),
         "status": status,
         "target": trainer.target.as_dict(),

@@ -37,7 +37,8 @@ import torch  # noqa: E402
 
 from go1_stl.train.distributed import torchrun_command  # noqa: E402
 from go1_stl.train.trainer import REACHED_CORNER_ERROR_M  # noqa: E402
-from train_results import card_name, commit  # noqa: E402
+from benchmarks.provenance import git_commit  # noqa: E402
+from benchmarks.train_results import card_name  # noqa: E402
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -131,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     result = {
         "card": card,
         "date": today.isoformat(),
-        "commit": commit(),
+        "commit": git_commit(),
         "command": shlex.join(["python", *sys.argv]),
         "rows": rows,
         "target": args.target,

@@ -1,0 +1,32 @@
+"""Where a benchmark result came from: commit and machine, the same way in every result file."""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def git_commit() -> str:
+    """HEAD of this checkout; $GO1_STL_COMMIT where there is no .git (the GPU machine gets a copy of
+    the working tree without it); "unknown" otherwise."""
+    if os.environ.get("GO1_STL_COMMIT"):
+        return os.environ["GO1_STL_COMMIT"]
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO_ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
