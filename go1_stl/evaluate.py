@@ -58,6 +58,7 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
     import torch
 
     from go1_stl.targets import Target
+    from go1_stl.train.task import pitch_roll_deg
     from sim import Go1Env, Go1EnvCfg, apply_overrides
 
     target = Target(**sidecar.data["target"])
@@ -88,9 +89,7 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
     with torch.no_grad():
         for _ in range(env.max_episode_length):
             obs, _, dones, _ = env.step(policy(obs["policy"]))
-            g = env.projected_ground_normal
-            pitch_deg = torch.rad2deg(torch.asin(torch.clamp(-g[:, 0], -1.0, 1.0)))
-            roll_deg = torch.rad2deg(torch.atan2(g[:, 1], -g[:, 2]))
+            pitch_deg, roll_deg = pitch_roll_deg(env)
             a = active.float()
             sums += torch.stack([
                 a.sum(),

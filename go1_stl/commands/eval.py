@@ -30,15 +30,10 @@ def resolve_policy(path: Path) -> Path:
         return path
     if path.is_dir() and (path / "export" / SIDECAR_FILE).is_file():
         return path / "export"
-    from go1_stl.export import export_policy
     from go1_stl.train.checkpoint import load_checkpoint
-    from go1_stl.train.trainer import actor_from_checkpoint
+    from go1_stl.train.trainer import export_checkpoint
 
-    state = load_checkpoint(path)
-    out = Path(state["path"]).parent / "export"
-    export_policy(actor_from_checkpoint(state), out, target=state["target"],
-                  run_info={"checkpoint": str(state["path"]), "iteration": state["iteration"]})
-    return out
+    return export_checkpoint(load_checkpoint(path)).onnx.parent
 
 
 def run(args: argparse.Namespace) -> int:

@@ -14,16 +14,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from go1_stl.export import export_policy
     from go1_stl.train.checkpoint import load_checkpoint
-    from go1_stl.train.trainer import actor_from_checkpoint
+    from go1_stl.train.trainer import export_checkpoint
 
     state = load_checkpoint(Path(args.run))
-    actor = actor_from_checkpoint(state)
-    ckpt = Path(state["path"])
-    out = Path(args.out) if args.out else ckpt.parent / "export"
-    info = {"run_dir": str(ckpt.parent), "checkpoint": ckpt.name, "mode": state["config"]["mode"],
-            "seed": state["config"]["seed"], "iteration": state["iteration"], "env_steps": state["clock"]["env_steps"]}
-    paths = export_policy(actor, out, target=state["target"], run_info=info)
-    print(f"exported {ckpt} -> {paths.onnx}, {paths.torchscript}, {paths.sidecar}")
+    paths = export_checkpoint(state, Path(args.out) if args.out else None)
+    print(f"exported {state['path']} -> {paths.onnx}, {paths.torchscript}, {paths.sidecar}")
     return 0

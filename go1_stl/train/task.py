@@ -90,3 +90,12 @@ def teacher_reward(env, cfg: TrainCfg) -> torch.Tensor:
 def fitness(env) -> torch.Tensor:
     """(N,) f(s, a) = -E, the corner-height stability (m)."""
     return -env.corner_height_error_m
+
+
+def pitch_roll_deg(env) -> tuple[torch.Tensor, torch.Tensor]:
+    """(N,), (N,) trunk pitch (nose up > 0) and roll relative to the local ground, in degrees, from
+    the ground-normal direction in the body frame."""
+    g = env.projected_ground_normal
+    pitch = torch.rad2deg(torch.asin(torch.clamp(-g[:, 0], -1.0, 1.0)))
+    roll = torch.rad2deg(torch.atan2(g[:, 1], -g[:, 2]))
+    return pitch, roll

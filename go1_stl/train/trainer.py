@@ -122,6 +122,8 @@ class IterationStats:
         self.world = world
         self.target_slope_rad = target_slope_rad
         self.episode_return = torch.zeros(num_envs, device=device)
+        self.worlds = torch.tensor(float(num_envs), device=device)
+        """World count as a device scalar: no host-to-device copy per step."""
         self.sums = torch.zeros(12, device=device)
         self.names = (
             "steps", "corner_error_m", "target_steps", "target_corner_error_m", "height_error_m", "pitch_error_deg",
@@ -129,18 +131,15 @@ class IterationStats:
         )
 
     def add(self, env, rewards: torch.Tensor, dones: torch.Tensor, r_style: torch.Tensor | None, target: Target) -> None:
-        g = env.projected_ground_normal
-        pitch_deg = torch.rad2deg(torch.asin(torch.clamp(-g[:, 0], -1.0, 1.0)))
-        roll_deg = torch.rad2deg(torch.atan2(g[:, 1], -g[:, 2]))
+        pitch_deg, roll_deg = task.pitch_roll_deg(env)
         on_target = (env.slope_rad >= self.target_slope_rad - math.radians(0.5)).float()
         err = env.corner_height_error_m
         self.episode_return += rewards
         done = dones.bool()
         fell = done & env.terminated
         vel_err = torch.linalg.vector_norm(env.commands[:, :2] - env.base_lin_vel_b[:, :2], dim=1)
-        n = float(env.num_envs)
         self.sums += torch.stack([
-            torch.tensor(n, device=self.device),
+            self.worlds,
             err.sum(),
             on_target.sum(),
             (err * on_target).sum(),
@@ -486,3 +485,14 @@ def actor_from_checkpoint(state: dict):
     except (KeyError, RuntimeError) as err:
         raise CheckpointError(f"checkpoint {state.get('path')} holds no matching actor: {str(err).splitlines()[0]}") from None
     return actor.eval()
+
+
+def export_checkpoint(state: dict, out_dir: Path | None = None):
+    """Export a loaded checkpoint's policy (to `<run>/export/` by default); returns the ExportPaths."""
+    from go1_stl.export import export_policy
+
+    ckpt = Path(state["path"])
+    info = {"run_dir": str(ckpt.parent), "checkpoint": ckpt.name, "mode": state["config"]["mode"],
+            "seed": state["config"]["seed"], "iteration": state["iteration"], "env_steps": state["clock"]["env_steps"]}
+    return export_policy(actor_from_checkpoint(state), out_dir or ckpt.parent / "export", target=state["target"],
+                         run_info=info)

@@ -78,11 +78,10 @@ def test_onnx_export_matches_torch_actor(stl_run):
 
 def test_cli_train_export_eval(tmp_path):
     """The commands a user runs, in subprocesses: train (tiny), export, eval."""
-    env = {"PATH": "", **__import__("os").environ}
     train = subprocess.run(
         [sys.executable, "-m", "go1_stl", "train", "--target", "height20", "--preset", "tiny", "--device", "cpu",
          "--log-root", str(tmp_path), "--run-name", "cli", "--quiet", "--no-export"],
-        capture_output=True, text=True, env=env, timeout=600,
+        capture_output=True, text=True, timeout=600,
     )
     assert train.returncode == 0, train.stderr[-2000:]
     run_dir = next((tmp_path / "height20").glob("*_cli"))
