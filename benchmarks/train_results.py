@@ -9,7 +9,8 @@ time-limited jobs, then evaluation of the exported policy and the result file
     python benchmarks/train_results.py --target slope30 --mode stl --seed 0 --iterations 400 \
         --runs-dir /tmp/runs --out benchmarks/results --budget-s 500
 
-Run it again with the same arguments to continue a run that ran out of --budget-s. "final" is the
+Run it again with the same arguments to continue a run that ran out of --budget-s (add --final to the
+last call of a series to evaluate whatever iteration it reached). "final" is the
 batched-env evaluation (64 episodes of 20 s, nominal physics, the target's slope); "time_to_2cm_s"
 is the training wall time at which the mean corner error of the worlds on the target slope first
 fell below 2 cm. The SL overhead is measured inside the stl run: the mean time of the SL-only
@@ -55,6 +56,11 @@ def main() -> int:
     parser.add_argument("--out", default="benchmarks/results")
     parser.add_argument("--eval-episodes", type=int, default=64)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--final", action="store_true",
+                        help="export and evaluate even if the run is unfinished (the last call of a series)")
+    parser.add_argument("--runs-sharing-gpu", type=int, default=1,
+                        help="training processes sharing this GPU in this call (recorded: wall times and "
+                             "throughput are then per process, not a solo run's)")
     args = parser.parse_args()
 
     run_dir = Path(args.runs_dir) / f"{args.target}-{args.mode}-seed{args.seed}"
@@ -86,6 +92,7 @@ def main() -> int:
         "env_steps": clock.env_steps,
         "wall_s": clock.wall_s,
         "train_steps_per_s": clock.env_steps / clock.wall_s if clock.wall_s else math.nan,
+        "runs_sharing_gpu": args.runs_sharing_gpu,
         "time_to_2cm_s": clock.time_to_2cm_s,
         "env_steps_to_2cm": clock.steps_to_2cm,
         "final_training_iteration": history[-1] if history else None,
@@ -94,7 +101,7 @@ def main() -> int:
     sl_only = [h["rm_update_s"] for h in history if h.get("phase") == "sl"]
     if sl_only and iteration_s:
         result["sl_update_share_of_iteration"] = (sum(sl_only) / len(sl_only)) / (sum(iteration_s) / len(iteration_s))
-    if status == "done":
+    if status == "done" or args.final:
         export = trainer.export()
         evaluation = evaluate(export, run_dir / "eval", EvalCfg(episodes=args.eval_episodes, device=args.device))
         m = evaluation["batched_env"]

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Issue 5's training runs, all at once on the one GPU, for $1 seconds of training each; repeat to
+# resume. RUNS / ITERATIONS override the grid (target:mode:seed ...).
+set -uo pipefail
+budget_s="$1"; final="${2:-}"
+source .dsite/env.sh
+export OMP_NUM_THREADS=1 GO1_STL_COMMIT="${GO1_STL_COMMIT:-unknown}"
+RUNS="${RUNS:-slope30:stl:0 slope30:stl:1 slope30:stl:2 slope30:pbrl:0 slope30:pbrl:1 slope30:pbrl:2 slope30:oracle:0 height20:stl:0 height20:pbrl:0 height20:oracle:0}"
+ITERATIONS="${ITERATIONS:-250}"
+n=$(echo $RUNS | wc -w)
+mkdir -p "$OUT/res" logs/results
+pids=()
+for run in $RUNS; do
+  IFS=: read -r target mode seed <<< "$run"
+  python3 benchmarks/train_results.py --target "$target" --mode "$mode" --seed "$seed" \
+    --iterations "$ITERATIONS" --budget-s "$budget_s" --runs-dir logs/results --out logs/results/json \
+    --runs-sharing-gpu "$n" $final > "logs/results/$target-$mode-seed$seed.log" 2>&1 &
+  pids+=($!)
+done
+nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv -l 60 > "$OUT/res/nvidia-smi.log" &
+smi=$!
+for pid in "${pids[@]}"; do wait "$pid"; done
+kill $smi
+for f in logs/results/*.log; do echo "== $f"; tail -3 "$f"; done
+for d in logs/results/*-seed*/; do
+  [ -f "$d/metrics.jsonl" ] && python3 - "$d" <<'PY'
+import json, sys
+rows = [json.loads(l) for l in open(sys.argv[1] + "/metrics.jsonl")]
+r = rows[-1]
+print(f"{sys.argv[1]:40s} it {r['iteration']:4d} steps {r['env_steps']:>11,} E_target {r['target_corner_error_cm']:.2f} cm "
+      f"fall {r['fall_rate']:.3f} slope {r['max_slope_deg']:.0f} {r.get('phase', '')}")
+PY
+done
+tar czf "$OUT/train.tgz" --exclude='*.pt' --exclude='events.out*' logs/results
+ls -la "$OUT"
