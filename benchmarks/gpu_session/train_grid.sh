@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Issue 5's training runs, all at once on the one GPU, for $1 seconds of training each; repeat to
-# resume. RUNS / ITERATIONS override the grid (target:mode:seed ...).
+# resume. RUNS / ITERATIONS override the grid (target:mode:seed ...); TRAIN_ARGS go to every run.
 set -uo pipefail
 budget_s="$1"; final="${2:-}"
 source .dsite/env.sh
@@ -8,19 +8,20 @@ export OMP_NUM_THREADS=1 GO1_STL_COMMIT="${GO1_STL_COMMIT:-unknown}"
 RUNS="${RUNS:-slope30:stl:0 slope30:stl:1 slope30:stl:2 slope30:pbrl:0 slope30:pbrl:1 slope30:pbrl:2 slope30:oracle:0 height20:stl:0 height20:pbrl:0 height20:oracle:0}"
 ITERATIONS="${ITERATIONS:-250}"
 n=$(echo $RUNS | wc -w)
-mkdir -p "$OUT/res" logs/results
+mkdir -p logs/results
+trap 'tar czf "$OUT/train.tgz" --exclude="model_*.pt" --exclude="events.out*" logs/results 2>/dev/null' EXIT
 pids=()
 for run in $RUNS; do
   IFS=: read -r target mode seed <<< "$run"
   python3 benchmarks/train_results.py --target "$target" --mode "$mode" --seed "$seed" \
     --iterations "$ITERATIONS" --budget-s "$budget_s" --runs-dir logs/results --out logs/results/json \
-    --runs-sharing-gpu "$n" $final > "logs/results/$target-$mode-seed$seed.log" 2>&1 &
+    --runs-sharing-gpu "$n" $final ${TRAIN_ARGS:-} > "logs/results/$target-$mode-seed$seed.log" 2>&1 &
   pids+=($!)
 done
-nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv -l 60 > "$OUT/res/nvidia-smi.log" &
+nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv -l 60 > logs/results/nvidia-smi.log &
 smi=$!
 for pid in "${pids[@]}"; do wait "$pid"; done
-kill $smi
+kill $smi 2>/dev/null
 for f in logs/results/*.log; do echo "== $f"; tail -3 "$f"; done
 for d in logs/results/*-seed*/; do
   [ -f "$d/metrics.jsonl" ] && python3 - "$d" <<'PY'
@@ -31,5 +32,3 @@ print(f"{sys.argv[1]:40s} it {r['iteration']:4d} steps {r['env_steps']:>11,} E_t
       f"fall {r['fall_rate']:.3f} slope {r['max_slope_deg']:.0f} {r.get('phase', '')}")
 PY
 done
-tar czf "$OUT/train.tgz" --exclude='*.pt' --exclude='events.out*' logs/results
-ls -la "$OUT"
