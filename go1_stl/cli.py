@@ -20,6 +20,7 @@ SUBCOMMANDS: dict[str, str] = {
     "bridge": "go1_stl.commands.bridge",
     "deploy": "go1_stl.commands.deploy",
     "replay": "go1_stl.commands.replay",
+    "play": "go1_stl.commands.play",
 }
 
 

@@ -127,65 +127,16 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
 
 
 def evaluate_c_mujoco(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, float], dict[str, np.ndarray]]:
-    """One episode on the ramp scene (true inclined plane, vertical gravity) in C MuJoCo."""
-    import mujoco
-
-    from deploy.policy import OnnxPolicy
-    from deploy.posture import corner_error_m, corner_targets_m, posture_above_plane
-    from go1_stl import observation as obs_layout
+    """One episode on the ramp scene (true inclined plane, vertical gravity) in C MuJoCo, up to a fall."""
+    from go1_stl.mujoco_rollout import MujocoRollout
     from robots.go1 import constants as robot
-    from robots.go1 import home_state, load_scene
 
-    target = sidecar.data["target"]
-    slope = float(target["slope_deg"])
-    model = load_scene("ramp" if slope > 0 else "flat", slope_deg=slope)
-    data = mujoco.MjData(model)
-    qpos, ctrl = home_state(slope)
-    data.qpos[:], data.ctrl[:] = qpos, ctrl
-    policy = OnnxPolicy(sidecar)
-    rot_flat = np.zeros(9)
-    normal = np.array([-math.sin(math.radians(slope)), 0.0, math.cos(math.radians(slope))])
-    decimation = int(round(robot.CONTROL_DT_S / model.opt.timestep))
-    default = np.array(robot.DEFAULT_JOINT_POS_RAD)
-    scale = np.array(obs_layout.OBS_SCALE)
-    command = np.array(cfg.command, dtype=np.float64)
-    targets = corner_targets_m(target["height_m"], target["pitch_deg"])
-    last_action = np.zeros(robot.NUM_JOINTS)
-    rows = []
-    fell = False
+    rollout = MujocoRollout(sidecar, cfg.command)
     for _ in range(int(cfg.episode_length_s / robot.CONTROL_DT_S)):
-        quat = data.qpos[3:7].copy()
-        obs = obs_layout.build_policy_obs(
-            np.concatenate, data.qvel[3:6], obs_layout.projected_gravity(quat, np.stack), command,
-            data.qpos[7:], data.qvel[6:], last_action, default, scale,
-        ).astype(np.float32)
-        last_action = np.clip(policy(obs).astype(np.float64), -obs_layout.ACTION_CLIP, obs_layout.ACTION_CLIP)
-        data.ctrl[:] = obs_layout.action_to_joint_targets(last_action, np.clip, default)
-        for _ in range(decimation):
-            mujoco.mj_step(model, data)
-        mujoco.mju_quat2Mat(rot_flat, data.qpos[3:7])
-        rot = rot_flat.reshape(3, 3)
-        posture = posture_above_plane(data.qpos[:3], rot, normal, 0.0)
-        vel_b = rot.T @ data.qvel[:3]
-        rows.append([posture.base_height_m, math.degrees(posture.pitch_rad), math.degrees(posture.roll_rad),
-                     corner_error_m(posture.corner_heights_m, targets), float(np.linalg.norm(vel_b[:2] - command[:2]))])
-        if posture.base_height_m < 0.08 or rot[:, 2] @ normal < 0.5:
-            fell = True
+        rollout.step()
+        if rollout.fell:
             break
-    arr = np.array(rows)
-    metrics = {
-        "duration_s": len(rows) * robot.CONTROL_DT_S,
-        "fell": fell,
-        "corner_error_cm": 100.0 * float(arr[:, 3].mean()),
-        "height_error_cm": 100.0 * float(np.abs(arr[:, 0] - target["height_m"]).mean()),
-        "pitch_error_deg": float(np.abs(arr[:, 1] - target["pitch_deg"]).mean()),
-        "roll_error_deg": float(np.abs(arr[:, 2]).mean()),
-        "lin_vel_error_m_s": float(arr[:, 4].mean()),
-        "command": list(cfg.command),
-    }
-    series = {"time_s": np.arange(len(rows)) * robot.CONTROL_DT_S, "height_m": arr[:, 0], "pitch_deg": arr[:, 1],
-              "corner_error_m": arr[:, 3]}
-    return metrics, series
+    return rollout.metrics(), rollout.series()
 
 
 def plot_posture(series: dict[str, np.ndarray], mujoco_series: dict[str, np.ndarray] | None, target: dict, path: Path) -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,15 +18,6 @@ from go1_stl.train.trainer import Trainer, actor_from_checkpoint, resume_config
 
 def tiny_cfg(mode: str, **extra) -> TrainCfg:
     return resolve_config(TrainCfg(), {"preset": "tiny", "mode": mode, "device": "cpu", **extra}, cuda_available=False)
-
-
-@pytest.fixture(scope="module")
-def stl_run(tmp_path_factory) -> Path:
-    run_dir = tmp_path_factory.mktemp("runs") / "stl"
-    trainer = Trainer(tiny_cfg("stl"), run_dir, verbose=False)
-    trainer.learn()
-    trainer.export()
-    return run_dir
 
 
 @pytest.mark.parametrize("mode", [m for m in MODES if m != "stl"])
