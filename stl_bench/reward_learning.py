@@ -48,8 +48,11 @@ def core_config(cfg: RunConfig, seed: int) -> Any:
             skip_threshold=None if stl.teacher_skip_threshold < 0 else stl.teacher_skip_threshold,
             equal_threshold=stl.teacher_equal_threshold,
         ),
+        # B-Pref's PEBBLE code (and SURF, MRN, RIME on it) asks its first round uniformly: before any
+        # label the ensemble's disagreement is noise.
         query=QueryCfg(
-            scheme="uniform" if qpa else rl.selection, batch_size=rl.queries_per_round, candidate_multiplier=rl.candidate_factor
+            scheme="uniform" if qpa else rl.selection, batch_size=rl.queries_per_round, candidate_multiplier=rl.candidate_factor,
+            first_round_scheme="uniform",
         ),
         buffer=BufferCfg(
             segment_length=rl.segment_steps,

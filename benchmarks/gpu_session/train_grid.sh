@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Issue 5's training runs, all at once on the one GPU, for $1 seconds of training each; repeat to
 # resume. RUNS / ITERATIONS override the grid (target:mode:seed ...); TRAIN_ARGS go to every run.
+# BENCH_ALGOS (e.g. "pebble,stl-pebble,mrn,stl-mrn") also advances stl_bench runs on BENCH_TASKS
+# (default metaworld:window-open, 3 seeds each) for the same time, niced, on the same GPU.
 set -uo pipefail
 budget_s="$1"; final="${2:-}"
 source .dsite/env.sh
@@ -9,7 +11,7 @@ RUNS="${RUNS:-slope30:stl:0 slope30:stl:1 slope30:stl:2 slope30:pbrl:0 slope30:p
 ITERATIONS="${ITERATIONS:-250}"
 n=$(echo $RUNS | wc -w)
 mkdir -p logs/results
-trap 'tar czf "$OUT/train.tgz" --exclude="model_*.pt" --exclude="events.out*" logs/results 2>/dev/null' EXIT
+trap 'tar czf "$OUT/train.tgz" --exclude="model_*.pt" --exclude="*.npz" --exclude="checkpoint*" --exclude="events.out*" logs/results logs/stl_bench_protocol 2>/dev/null' EXIT
 pids=()
 for run in $RUNS; do
   IFS=: read -r target mode seed <<< "$run"
@@ -18,9 +20,17 @@ for run in $RUNS; do
     --runs-sharing-gpu "$n" $final ${TRAIN_ARGS:-} > "logs/results/$target-$mode-seed$seed.log" 2>&1 &
   pids+=($!)
 done
+bench=""
+if [ -n "${BENCH_ALGOS:-}" ]; then
+  nice -n 5 python3 benchmarks/bench_protocol.py --tasks "${BENCH_TASKS:-metaworld:window-open}" --algos "$BENCH_ALGOS" \
+    --budget-min "$(python3 -c "print($budget_s / 60)")" --device cuda --out logs/stl_bench_protocol \
+    > logs/results/stl_bench.log 2>&1 &
+  bench=$!
+fi
 nvidia-smi --query-gpu=utilization.gpu,memory.used --format=csv -l 60 > logs/results/nvidia-smi.log &
 smi=$!
 for pid in "${pids[@]}"; do wait "$pid"; done
+[ -n "$bench" ] && wait "$bench" && tail -20 logs/results/stl_bench.log
 kill $smi 2>/dev/null
 for f in logs/results/*.log; do echo "== $f"; tail -3 "$f"; done
 for d in logs/results/*-seed*/; do

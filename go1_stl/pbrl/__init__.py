@@ -18,10 +18,11 @@ from go1_stl.pbrl.reward_model import (
 )
 from go1_stl.pbrl.schedule import MODES, PHASE_NAMES, Phase, ScheduleCfg, phase_for
 from go1_stl.pbrl.self_learning import SelfLearning, SelfLearningCfg, trajectory_fitness
-from go1_stl.pbrl.stl import STLPbRL, STLPbRLCfg
+from go1_stl.pbrl.stl import AnsweredQueries, STLPbRL, STLPbRLCfg
 from go1_stl.pbrl.teacher import ScriptedTeacher, TeacherCfg
 
 __all__ = [
+    "AnsweredQueries",
     "BufferCfg",
     "LABELS",
     "LABEL_EQUAL",

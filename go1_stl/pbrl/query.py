@@ -25,18 +25,23 @@ class QueryCfg:
     """Queries asked per TL round (fewer when the remaining budget is smaller)."""
     candidate_multiplier: int = 10
     """k: candidates = k × batch_size for the scoring schemes."""
+    first_round_scheme: str | None = None
+    """The scheme of the rounds before any pair is labelled (PEBBLE: "uniform", the untrained ensemble's
+    disagreement being noise); None: `scheme` throughout."""
 
     def __post_init__(self) -> None:
-        if self.scheme not in SCHEMES:
-            raise ValueError(f"scheme must be one of {list(SCHEMES)}, got {self.scheme!r}")
+        for name in ("scheme", "first_round_scheme"):
+            value = getattr(self, name)
+            if value not in SCHEMES and not (name == "first_round_scheme" and value is None):
+                raise ValueError(f"{name} must be one of {list(SCHEMES)}, got {value!r}")
         for name in ("batch_size", "candidate_multiplier"):
             value = getattr(self, name)
             if int(value) != value or value <= 0:
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
 
-    def num_candidates(self, num_queries: int) -> int:
-        """Candidate pairs to sample for `num_queries` queries."""
-        return num_queries if self.scheme == "uniform" else num_queries * self.candidate_multiplier
+    def num_candidates(self, num_queries: int, scheme: str | None = None) -> int:
+        """Candidate pairs to sample for `num_queries` queries under `scheme` (default: `self.scheme`)."""
+        return num_queries if (scheme or self.scheme) == "uniform" else num_queries * self.candidate_multiplier
 
 
 def disagreement_scores(model: RewardModel, seg0: torch.Tensor, seg1: torch.Tensor) -> torch.Tensor:

@@ -38,6 +38,16 @@ logger = logging.getLogger(__name__)
 STATE_FORMAT = 1
 
 
+@dataclass
+class AnsweredQueries:
+    """The pairs the teacher answered in one round, on the stored segment length (H + 2 margin)."""
+
+    seg0: torch.Tensor  # (P, L, D)
+    seg1: torch.Tensor  # (P, L, D)
+    labels: torch.Tensor  # (P,) in {0, 1, 0.5}
+    asked: int  # queries spent (answered or skipped)
+
+
 @dataclass(frozen=True)
 class STLPbRLCfg:
     mode: str = "stl"
@@ -60,8 +70,13 @@ class STLPbRL:
 
     Components are public for methods that need the pieces: `reward_model` (RewardModel),
     `teacher` (ScriptedTeacher), `ring` (TrajectoryRing), `labelled` (LabelledPairs),
-    `self_learning` (SelfLearning).
+    `self_learning` (SelfLearning). A method that trains the reward model its own way (SURF, RIME, QPA,
+    MRN in stl_bench) overrides the teacher-round hooks `train_reward_model` / `store_answered` and may
+    set `query_margin_steps` (segments stored with m extra steps on both sides); the queries, labels,
+    budget, B_S / B_F, phases and checkpoints stay the core's.
     """
+
+    query_margin_steps: int = 0
 
     def __init__(
         self,
@@ -95,6 +110,8 @@ class STLPbRL:
         """(step_count, phase) at the start and at every phase change."""
         self._rm_accuracy = float("nan")
         self._sl_accuracy = float("nan")
+        self.reward_model_updates = 0
+        """TL rounds and SL updates so far: r̂ changed whenever this grew (relabel an off-policy buffer)."""
 
     @property
     def phase(self) -> str:
@@ -148,6 +165,7 @@ class STLPbRL:
             self._advance_phase(step_count)
         if runs_sl(self._phase) and self._sl_clock.due(step_count) and self.self_learning.ready:
             sl_metrics = self.self_learning.update(self.reward_model, self.gather)
+            self.reward_model_updates += 1
             self._sl_clock.fire(step_count)
             self._sl_accuracy = sl_metrics["sl_accuracy"]
             self._rm_accuracy = self._labelled_accuracy()
@@ -158,29 +176,64 @@ class STLPbRL:
         return out
 
     def _teacher_round(self) -> dict[str, float]:
-        """Query, label and train once; {} if the ring holds no complete segment yet."""
-        horizon = self.cfg.buffer.segment_length
-        num_queries = min(self.cfg.query.batch_size, self.teacher.feedback_remaining)
-        if num_queries == 0 or self.ring.filled_steps < horizon:
+        """Ask, label and train once; {} if nothing could be asked yet."""
+        answered = self.ask_teacher()
+        if answered is None:
             return {}
-        valid = self.ring.valid_segment_ends(horizon)
-        if valid[0].numel() == 0:
-            return {}
-        candidates = self.cfg.query.num_candidates(num_queries)
-        seg0, seg1 = self.ring.sample_segment_pairs(candidates, horizon, self.query_generator, valid)
-        chosen = select_queries(self.cfg.query.scheme, self.reward_model, seg0.inputs, seg1.inputs, num_queries)
-        seg0, seg1 = seg0[chosen], seg1[chosen]
-        labels = self.teacher.label(seg0.teacher_reward, seg1.teacher_reward)
-        answered = labels != LABEL_SKIP
-        pairs = (seg0.inputs[answered], seg1.inputs[answered], labels[answered])
+        pairs = (self._central(answered.seg0), self._central(answered.seg1), answered.labels)
         if self.gather is not None:
             pairs = tuple(self.gather(t) for t in pairs)
         self.labelled.add(*pairs)
-        out = {"tl_queries": float(num_queries), "tl_answered": float(pairs[2].shape[0])}
+        self.store_answered(answered)
+        out = {"tl_queries": float(answered.asked), "tl_answered": float(pairs[2].shape[0])}
         if len(self.labelled) > 0:
-            out.update(self.reward_model.train_tl(*self.labelled.view()))
+            out.update(self.train_reward_model())
+            self.reward_model_updates += 1
             self._rm_accuracy = self._labelled_accuracy()
         return out
+
+    # ------------------------------------------------ teacher-round hooks (methods)
+    @property
+    def stored_steps(self) -> int:
+        """Length of the segments `ask_teacher` returns: H + 2 * query_margin_steps."""
+        return self.cfg.buffer.segment_length + 2 * self.query_margin_steps
+
+    def _central(self, segments: torch.Tensor) -> torch.Tensor:
+        """The central H steps of stored segments (P, L, ...)."""
+        margin = self.query_margin_steps
+        return segments[:, margin : margin + self.cfg.buffer.segment_length]
+
+    def query_scheme(self) -> str:
+        """The selection scheme of the next round: `first_round_scheme` until a pair is labelled."""
+        first = self.cfg.query.first_round_scheme
+        return first if first is not None and len(self.labelled) == 0 else self.cfg.query.scheme
+
+    def ask_teacher(self) -> AnsweredQueries | None:
+        """Sample candidate pairs of `stored_steps` from the ring, select on their central H steps, label
+        them (spending budget); None when nothing can be asked yet (budget spent, no complete segment)."""
+        length = self.stored_steps
+        num_queries = min(self.cfg.query.batch_size, self.teacher.feedback_remaining)
+        if num_queries == 0 or self.ring.filled_steps < length:
+            return None
+        valid = self.ring.valid_segment_ends(length)
+        if valid[0].numel() == 0:
+            return None
+        scheme = self.query_scheme()
+        candidates = self.cfg.query.num_candidates(num_queries, scheme)
+        seg0, seg1 = self.ring.sample_segment_pairs(candidates, length, self.query_generator, valid)
+        chosen = select_queries(scheme, self.reward_model, self._central(seg0.inputs), self._central(seg1.inputs),
+                                num_queries)
+        seg0, seg1 = seg0[chosen], seg1[chosen]
+        labels = self.teacher.label(self._central(seg0.teacher_reward), self._central(seg1.teacher_reward))
+        kept = labels != LABEL_SKIP
+        return AnsweredQueries(seg0.inputs[kept], seg1.inputs[kept], labels[kept], num_queries)
+
+    def store_answered(self, answered: AnsweredQueries) -> None:
+        """Keep what a method needs of a round beyond the labelled pairs (nothing here)."""
+
+    def train_reward_model(self) -> dict[str, float]:
+        """Train the reward model after a round (TL on all labelled pairs here); returns tl_* metrics."""
+        return self.reward_model.train_tl(*self.labelled.view())
 
     def _labelled_accuracy(self) -> float:
         if len(self.labelled) == 0:

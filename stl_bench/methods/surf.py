@@ -21,8 +21,16 @@ import math
 
 import torch
 
-from go1_stl.pbrl import LABEL_SIGMA0, LABEL_SIGMA1, LABEL_SKIP, LabelledPairs, STLPbRLCfg, preference_loss
-from stl_bench.methods.common import AnsweredQueries, MethodCore, crop_masks, member_batch_indices
+from go1_stl.pbrl import (
+    LABEL_SIGMA0,
+    LABEL_SIGMA1,
+    LABEL_SKIP,
+    AnsweredQueries,
+    LabelledPairs,
+    STLPbRLCfg,
+    preference_loss,
+)
+from stl_bench.methods.common import MethodCore, crop_masks, member_batch_indices
 from stl_bench.tasks import MethodConfig
 
 

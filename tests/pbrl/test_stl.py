@@ -158,3 +158,53 @@ def test_cpu_and_cuda_agree():
     assert torch.equal(cpu[0], cuda[0])  # same queries, same labels
     assert torch.allclose(cpu[1], cuda[1], atol=1e-3)
     assert cpu[2:] == cuda[2:]
+
+
+def test_first_round_scheme_applies_until_a_pair_is_labelled():
+    cfg = _cfg(query=QueryCfg(scheme="disagreement", batch_size=20, candidate_multiplier=4, first_round_scheme="uniform"))
+    stl = STLPbRL(cfg, INPUT_DIM, NUM_ENVS, "cpu")
+    assert stl.query_scheme() == "uniform"
+    assert cfg.query.num_candidates(20, stl.query_scheme()) == 20  # uniform draws exactly the queries
+    updates = _run(stl, SyntheticTask(NUM_ENVS, seed=5), range(40))
+    assert any("tl_queries" in u for u in updates) and len(stl.labelled) > 0
+    assert stl.query_scheme() == "disagreement"
+    assert cfg.query.num_candidates(20, stl.query_scheme()) == 80
+    with pytest.raises(ValueError, match="first_round_scheme"):
+        QueryCfg(first_round_scheme="random")
+
+
+def test_reward_model_update_counter_counts_tl_rounds_and_sl_updates():
+    stl = STLPbRL(_cfg(), INPUT_DIM, NUM_ENVS, "cpu")
+    updates = _run(stl, SyntheticTask(NUM_ENVS, seed=6), range(400))
+    rounds = sum("tl_queries" in u and u["tl_answered"] > 0 for u in updates)
+    sl_updates = sum("sl_loss" in u for u in updates)
+    assert rounds > 0 and sl_updates > 0
+    assert stl.reward_model_updates == rounds + sl_updates
+
+
+def test_a_method_trains_the_reward_model_through_the_teacher_round_hooks():
+    """A subclass replaces only the training of a round; asking, labels and budget stay the core's,
+    and stored segments carry the margin while the labelled pairs keep H steps."""
+
+    class Hooked(STLPbRL):
+        query_margin_steps = 2
+
+        def __init__(self, *args):
+            super().__init__(*args)
+            self.stored_lengths: list[int] = []
+            self.trained_on: list[int] = []
+
+        def store_answered(self, answered):
+            self.stored_lengths.append(answered.seg0.shape[1])
+
+        def train_reward_model(self):
+            self.trained_on.append(len(self.labelled))
+            return {"tl_custom": 1.0}
+
+    stl = Hooked(_cfg(teacher=TeacherCfg(feedback_budget=60)), INPUT_DIM, NUM_ENVS, "cpu")
+    updates = _run(stl, SyntheticTask(NUM_ENVS, seed=7), range(200))
+    rounds = [u for u in updates if "tl_queries" in u]
+    assert rounds and all(u["tl_custom"] == 1.0 for u in rounds)
+    assert stl.stored_lengths == [14] * len(rounds)  # H + 2 * margin
+    assert stl.labelled.view()[0].shape[1] == 10  # labelled pairs keep the central H steps
+    assert stl.teacher.feedback_used == 60 and stl.trained_on[-1] == len(stl.labelled)
