@@ -8,7 +8,7 @@ budget_s="$1"; final="${2:-}"
 source .dsite/env.sh
 export OMP_NUM_THREADS=1 GO1_STL_COMMIT="${GO1_STL_COMMIT:-unknown}"
 RUNS="${RUNS:-slope30:stl:0 slope30:stl:1 slope30:stl:2 slope30:pbrl:0 slope30:pbrl:1 slope30:pbrl:2 slope30:oracle:0 height20:stl:0 height20:pbrl:0 height20:oracle:0}"
-ITERATIONS="${ITERATIONS:-250}"
+ITERATIONS="${ITERATIONS:-150}"
 n=$(echo $RUNS | wc -w)
 mkdir -p logs/results
 trap 'tar czf "$OUT/train.tgz" --exclude="model_*.pt" --exclude="*.npz" --exclude="checkpoint*" --exclude="events.out*" logs/results logs/stl_bench_protocol 2>/dev/null' EXIT
