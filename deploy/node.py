@@ -3,7 +3,7 @@
 Each tick, on a CLOCK_MONOTONIC deadline (sleep, then spin the last `spin_margin_s`):
 1. drain the state / high-level command / truth channels (validated; rejects counted);
 2. safety: stale state, e-stop, Ctrl-C or end of run -> DAMPING; time-driven PASSIVE -> STAND_UP
-   -> POLICY (deploy.safety);
+   (to the target's stance or the default pose) -> POLICY (deploy.safety);
 3. POLICY: observation from `go1_stl.observation.build_policy_obs` / `projected_gravity` (the code
    training uses), onnxruntime, NaN/inf guard, joint-target and torque clamps;
 4. publish the JointCommand (the critical path ends here);
@@ -38,7 +38,7 @@ from deploy.messages import (
     Telemetry,
 )
 from deploy.policy import OnnxPolicy
-from deploy.safety import DEFAULT_POSE, SafetyConfig, SafetyFSM, pd_command
+from deploy.safety import DEFAULT_POSE, SafetyConfig, SafetyFSM, pd_command, stand_pose_for
 from deploy.stats import summarize
 from deploy.timing import request_realtime, sleep_until
 from deploy.transport import DEFAULT_PORT, DEFAULT_ROBOT_ID, Keys, Receiver, Received, Rejected, Sender, TransportError, open_session
@@ -95,6 +95,7 @@ class DeployNode:
         target = self.sidecar.target
         self.target_height_m = float(target["height_m"])
         self.target_pitch_deg = float(target.get("pitch_deg", 0.0))
+        self.stand_pose_rad, self.stand_pose_text = stand_pose_for(config.safety.stand_pose, target)
         self.velocity_command = np.array(config.velocity_command, dtype=np.float64)
         self.telemetry: list[Telemetry] = []
         # Ground truth kept for the summary: the first and last seen (real-time factor) and the one
@@ -134,7 +135,8 @@ class DeployNode:
             log(
                 f"deploy: first state from '{self.keys.state}', running {robot.CONTROL_RATE_HZ:g} Hz"
                 + (f" for {cfg.duration_s:g} s" if cfg.duration_s else " until Ctrl-C")
-                + f", {scheduling}"
+                + f", {scheduling}; stand-up to {self.stand_pose_text}"
+                + ("" if cfg.safety.run_policy else ", held (stand only)")
             )
             self._loop(first)
         finally:
@@ -201,7 +203,7 @@ class DeployNode:
         now = time.monotonic_ns()
         t0 = ref_ns + math.ceil((now + 2_000_000 - ref_ns) / _STATE_PERIOD_NS) * _STATE_PERIOD_NS
         stop_ns = t0 + int(cfg.duration_s * 1e9) if cfg.duration_s is not None else None
-        fsm = SafetyFSM(cfg.safety, t0)
+        fsm = SafetyFSM(cfg.safety, t0, self.stand_pose_rad)
         latest, last_new_state_ns = first, t0
         last_action = np.zeros(robot.NUM_JOINTS, dtype=np.float32)
         e_stop = False

@@ -10,7 +10,9 @@ actuators, which express it exactly:
 With no command, or none for `command_timeout_s`, it damps (tau = -kd_damp dq). It publishes a
 RobotState (what the real robot's low-level state carries) and a SimTruth of the same step, and
 holds the trunk on a stand (a weld to the world at the home pose) until a command carries
-RELEASE_STAND. Optional randomisation: ground and foot friction, trunk added mass, command latency.
+RELEASE_STAND. On a ramp the legs start straight down (along gravity) rather than in the default
+pose, which is no stable stance there. Optional randomisation: ground and foot friction, trunk
+added mass, command latency.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from deploy.posture import posture_above_plane
 from deploy.timing import request_realtime, sleep_until
 from deploy.transport import DEFAULT_PORT, DEFAULT_ROBOT_ID, Keys, Receiver, Sender, endpoint, open_session
 from robots.go1 import constants as robot
+from robots.go1.kinematics import stance_pose
 from robots.go1.scenes import RobotModelError, home_state, scene_spec
 
 PHYSICS_DT_S = 1.0 / robot.PD_RATE_HZ
@@ -50,7 +53,8 @@ class BridgeConfig:
     """Ramp angle (ramp scene only)."""
     xml_path: str | None = None
     stand: bool = True
-    """Start on the stand; False starts standing free on the ground in the home pose."""
+    """Start on the stand; False starts standing free on the ground in the home pose (on a ramp:
+    the home trunk pose with the legs straight down)."""
     friction_range: tuple[float, float] | None = None
     """Sampled ground and foot sliding friction (uniform), else the model's."""
     added_mass_range_kg: tuple[float, float] | None = None
@@ -110,6 +114,12 @@ class SimBridge:
         spec = scene_spec(config.scene, config.slope_deg, config.xml_path)
         spec.option.timestep = PHYSICS_DT_S
         self._home_qpos, home_ctrl = home_state(slope)
+        if slope > 0.0:
+            # The default joints put the feet along the trunk's normal: on a 30 deg ramp the centre of
+            # mass is then 4 cm inside the rear feet, and off the stand the robot starts tipping over
+            # backwards at once (a 1.5 s stand-up falls, into any pose). Feet straight below the thigh
+            # joints, just touching the ramp, is a statically stable start.
+            self._home_qpos[7:] = home_ctrl[:] = stance_pose(robot.HOME_BASE_HEIGHT_M, slope)
         if config.stand:
             # data = anchor (3), relative pose of body2 in body1 (pos 3, quat 4), torque scale, ...
             weld = np.zeros(12)

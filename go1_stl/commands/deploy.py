@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from deploy.safety import STAND_POSES
+
 HELP = "run an exported policy at 50 Hz over Zenoh (--dry-run: against the C MuJoCo sim bridge) and log to MCAP"
 
 
@@ -21,9 +23,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect-timeout-s", type=float, default=10.0, help="give up when no robot state arrives within this long (default: 10)")
     parser.add_argument("--passive-s", type=float, default=0.5, help="damped start before standing up (default: 0.5)")
     parser.add_argument("--standup-s", type=float, default=1.5, help="stand-up interpolation time (default: 1.5)")
-    parser.add_argument("--standup-hold-s", type=float, default=0.5, help="hold the default pose this long before the policy (default: 0.5)")
+    parser.add_argument("--standup-hold-s", type=float, default=0.5, help="hold the stand pose this long before the policy (default: 0.5)")
+    parser.add_argument(
+        "--stand-pose", choices=STAND_POSES, default="target",
+        help="what the stand-up moves to: target = the static stance of the policy's target posture, facing uphill "
+        "(the default pose when out of reach), default = the default pose (default: target)",
+    )  # fmt: skip
     parser.add_argument("--rt-priority", type=int, default=None, help="run under SCHED_FIFO at this priority (1-99) when allowed (--dry-run: the bridge too)")
-    parser.add_argument("--stand-only", action="store_true", help="stand up and hold the default pose; never run the policy")
+    parser.add_argument("--stand-only", action="store_true", help="stand up and hold the stand pose; never run the policy")
     bridge = parser.add_argument_group("sim bridge (--dry-run only)")
     bridge.add_argument("--scene", default=None, help="flat or ramp (default: the policy target's terrain)")
     bridge.add_argument("--slope-deg", type=float, default=None, help="ramp angle (default: the policy target's slope)")
@@ -88,7 +95,10 @@ def run(args: argparse.Namespace) -> int:
             duration_s=args.duration,
             connect_timeout_s=args.connect_timeout_s,
             velocity_command=tuple(args.velocity),
-            safety=SafetyConfig(passive_s=args.passive_s, standup_s=args.standup_s, standup_hold_s=args.standup_hold_s, run_policy=not args.stand_only),
+            safety=SafetyConfig(
+                passive_s=args.passive_s, standup_s=args.standup_s, standup_hold_s=args.standup_hold_s,
+                stand_pose=args.stand_pose, run_policy=not args.stand_only,
+            ),
             log_path=log_path,
             rt_priority=args.rt_priority,
         )

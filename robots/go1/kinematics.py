@@ -64,16 +64,17 @@ def rot_y(angle_rad: float) -> np.ndarray:
     return np.array([[cs, 0.0, sn], [0.0, 1.0, 0.0], [-sn, 0.0, cs]])
 
 
-def stance_pose(base_height_m: float, slope_deg: float = 0.0) -> tuple[float, ...]:
+def stance_pose(base_height_m: float, slope_deg: float = 0.0, pitch_deg: float = 0.0) -> tuple[float, ...]:
     """Joint angles (12, Unitree order) of a static stance on ground rising towards +x by
-    `slope_deg`: trunk parallel to the ground with its origin `base_height_m` above it
-    (along the ground normal), each foot vertically (along gravity) below its thigh joint.
+    `slope_deg`: trunk origin `base_height_m` above the ground (along its normal), trunk pitched
+    `pitch_deg` (nose up) relative to the ground, each foot vertically (along gravity) below its
+    thigh joint. These are the posture target's definitions (`go1_stl.targets`).
 
     Raises ValueError when a foot is out of reach or a joint leaves its range.
     """
     slope = math.radians(slope_deg)
-    trunk_to_world = rot_y(-slope)
-    normal_w = trunk_to_world @ np.array([0.0, 0.0, 1.0])
+    normal_w = rot_y(-slope) @ np.array([0.0, 0.0, 1.0])
+    trunk_to_world = rot_y(-slope - math.radians(pitch_deg))
     base_w = base_height_m * normal_w
     pose: list[float] = []
     for leg, hip_pos in zip(c.LEG_NAMES, c.HIP_POS_TRUNK_M):
@@ -86,8 +87,9 @@ def stance_pose(base_height_m: float, slope_deg: float = 0.0) -> tuple[float, ..
         pose.extend(leg_ik(leg, foot_t))
     for name, q, lo, hi in zip(c.JOINT_NAMES, pose, c.JOINT_LOWER_RAD, c.JOINT_UPPER_RAD):
         if not lo <= q <= hi:
+            pitch = f" pitched {pitch_deg:g} deg" if pitch_deg else ""
             raise ValueError(
-                f"base height {base_height_m:.3f} m on a {slope_deg:g} deg slope needs "
+                f"base height {base_height_m:.3f} m{pitch} on a {slope_deg:g} deg slope needs "
                 f"{name} = {q:.3f} rad, outside [{lo}, {hi}]"
             )
     return tuple(pose)

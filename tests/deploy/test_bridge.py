@@ -3,6 +3,7 @@ real process over Zenoh damping when no command comes."""
 
 from __future__ import annotations
 
+import math
 import time
 
 import mujoco
@@ -12,6 +13,7 @@ import pytest
 from deploy.messages import CommandFlag, CommandMode, JointCommand, RobotState, StateFlag
 from deploy.transport import Receiver, Sender, open_session
 from robots.go1 import constants as robot
+from robots.go1.kinematics import stance_pose
 from sim.bridge import PHYSICS_DT_S, BridgeConfig, BridgeError, SimBridge
 from tests.deploy.conftest import start_cli, stop, wait_for_line
 
@@ -96,6 +98,20 @@ def test_contacts_and_truth_standing_on_the_ground():
     np.testing.assert_allclose(truth.corner_heights_m, site, atol=1e-9)  # flat ground: heights are z
     assert truth.base_height_m == pytest.approx(bridge.data.qpos[2])
     assert mujoco.mj_name2id(bridge.model, mujoco.mjtObj.mjOBJ_EQUALITY, "stand") == -1
+
+
+def test_ramp_start_has_the_legs_straight_down():
+    """On a ramp the default pose is no stable stance (it tips over backwards off the stand): the
+    bridge starts with each foot just touching the ramp straight below its thigh joint."""
+    slope = math.radians(30.0)
+    normal = np.array([-math.sin(slope), 0.0, math.cos(slope)])
+    bridge = SimBridge(BridgeConfig(scene="ramp", slope_deg=30.0))
+    np.testing.assert_allclose(bridge.robot_state().q_rad, stance_pose(robot.HOME_BASE_HEIGHT_M, 30.0))
+    for leg, foot in zip(robot.LEG_NAMES, robot.FOOT_SITE_NAMES):
+        foot_w = bridge.data.site(foot).xpos
+        np.testing.assert_allclose(foot_w[:2], bridge.data.xanchor[bridge.model.joint(f"{leg}_thigh_joint").id][:2], atol=1e-9)
+        assert normal @ foot_w == pytest.approx(robot.FOOT_RADIUS_M, abs=1e-9)
+    np.testing.assert_array_equal(SimBridge(BridgeConfig()).robot_state().q_rad, robot.DEFAULT_JOINT_POS_RAD)
 
 
 def test_bridge_process_damps_without_a_command(port, tmp_path):

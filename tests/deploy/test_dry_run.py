@@ -105,7 +105,7 @@ def test_viewer_channels_and_attachment(run, policy_dir):
 
 
 def test_estimator_matches_truth_while_standing(run):
-    """Holding the default pose at the end of the stand-up phase, the estimator (Pinocchio + IMU,
+    """Holding the stand pose at the end of the stand-up phase, the estimator (Pinocchio + IMU,
     in the node) is within 1 cm of the bridge's ground truth of the same physics step."""
     log = run["log"]
     truths = {t.seq: t for t in log.decoded("truth", SimTruth)}

@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from deploy.messages import CommandFlag, CommandMode, NodeEvent, NodeMode
-from deploy.safety import DEFAULT_POSE, JOINT_LOWER, JOINT_UPPER, TORQUE_LIMIT, SafetyConfig, SafetyFSM, clamp_targets, pd_command, smoothstep
+from deploy.safety import (
+    DEFAULT_POSE, JOINT_LOWER, JOINT_UPPER, TORQUE_LIMIT, SafetyConfig, SafetyFSM, clamp_targets, pd_command, smoothstep, stand_pose_for,
+)  # fmt: skip
+from go1_stl.targets import resolve_target
 from robots.go1 import constants as robot
+from robots.go1.kinematics import stance_pose
 
 KP = np.array(robot.KP_NM_RAD)
 KD = np.array(robot.KD_NMS_RAD)
@@ -62,6 +67,17 @@ class TestStateMachine:
         assert not fsm.advance(int(1.9 * S), q0)
         assert fsm.advance(int(2.0 * S), q0) and fsm.mode == NodeMode.POLICY
 
+    def test_stand_up_moves_to_the_given_pose(self):
+        cfg = SafetyConfig(passive_s=0.5, standup_s=1.0, standup_hold_s=0.5)
+        pose = np.array(stance_pose(0.20, 30.0))
+        fsm = SafetyFSM(cfg, start_ns=0, stand_pose_rad=pose)
+        q0 = DEFAULT_POSE + 0.3
+        fsm.advance(int(0.5 * S), q0)
+        np.testing.assert_allclose(fsm.standup_target(int(0.5 * S)), q0)
+        np.testing.assert_allclose(fsm.standup_target(int(1.0 * S)), 0.5 * (q0 + pose))  # smoothstep(0.5) = 0.5
+        np.testing.assert_allclose(fsm.standup_target(int(1.5 * S)), pose)
+        np.testing.assert_allclose(fsm.standup_target(int(1.9 * S)), pose)  # held
+
     def test_stand_only_never_runs_the_policy(self):
         fsm = SafetyFSM(SafetyConfig(run_policy=False), start_ns=0)
         fsm.advance(S, DEFAULT_POSE)
@@ -76,3 +92,29 @@ class TestStateMachine:
         assert not fsm.advance(100 * S, DEFAULT_POSE) and fsm.mode == NodeMode.DAMPING
         cmd = fsm.damping_command()
         assert cmd.mode == CommandMode.DAMPING and np.all(cmd.kd_nms_rad == SafetyConfig().damping_kd_nms_rad)
+
+
+class TestStandPose:
+    def test_target_stance(self):
+        pose, text = stand_pose_for("target", resolve_target("slope30").as_dict())
+        np.testing.assert_array_equal(pose, stance_pose(0.20, 30.0))
+        assert "target's stance" in text and "30 deg slope" in text
+
+    def test_pitched_target(self):
+        target = {"height_m": 0.25, "pitch_deg": 10.0, "slope_deg": 0.0}
+        np.testing.assert_array_equal(stand_pose_for("target", target)[0], stance_pose(0.25, 0.0, 10.0))
+
+    def test_default(self):
+        pose, text = stand_pose_for("default", resolve_target("slope30").as_dict())
+        np.testing.assert_array_equal(pose, DEFAULT_POSE)
+        assert text == "the default pose"
+
+    def test_out_of_reach_falls_back_to_the_default_pose(self):
+        # 0.36 m on a 30 deg slope needs the calf at -0.838 rad, past its -0.888 rad stop.
+        pose, text = stand_pose_for("target", {"height_m": 0.36, "pitch_deg": 0.0, "slope_deg": 30.0})
+        np.testing.assert_array_equal(pose, DEFAULT_POSE)
+        assert text.startswith("the default pose (the target's stance is out of reach:") and "calf" in text
+
+    def test_unknown_choice(self):
+        with pytest.raises(ValueError, match="target, default"):
+            stand_pose_for("sitting", {"height_m": 0.2})

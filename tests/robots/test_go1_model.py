@@ -140,6 +140,28 @@ class TestKinematics:
             foot = leg_forward(leg, *data.qpos[7 + 3 * i : 10 + 3 * i]) + np.array(hip)
             np.testing.assert_allclose(foot, data.site(c.FOOT_SITE_NAMES[i]).xpos, atol=1e-9)
 
+    @pytest.mark.parametrize("slope_deg, pitch_deg", [(0.0, 0.0), (30.0, 0.0), (0.0, 10.0), (20.0, -8.0)])
+    def test_stance_pose_geometry(self, slope_deg, pitch_deg):
+        """Posed in MuJoCo: each foot touches the ground straight below its thigh joint, and the
+        trunk corners sit at the target's corner heights h* + x_j sin(pitch*)."""
+        height_m = 0.24
+        robot = load_robot()
+        data = mujoco.MjData(robot)
+        slope, trunk_angle = math.radians(slope_deg), math.radians(slope_deg + pitch_deg)
+        normal = np.array([-math.sin(slope), 0.0, math.cos(slope)])
+        data.qpos[:3] = height_m * normal
+        data.qpos[3:7] = [math.cos(-trunk_angle / 2), 0.0, math.sin(-trunk_angle / 2), 0.0]
+        data.qpos[7:] = stance_pose(height_m, slope_deg, pitch_deg)
+        mujoco.mj_kinematics(robot, data)
+        for leg, foot in zip(c.LEG_NAMES, c.FOOT_SITE_NAMES):
+            foot_w = data.site(foot).xpos
+            thigh_w = data.xanchor[robot.joint(f"{leg}_thigh_joint").id]
+            assert normal @ foot_w == pytest.approx(c.FOOT_RADIUS_M, abs=1e-9)
+            np.testing.assert_allclose(foot_w[:2], thigh_w[:2], atol=1e-9)
+        corners = [normal @ data.site(s).xpos for s in c.CORNER_SITE_NAMES]
+        expected = [height_m + x * math.sin(math.radians(pitch_deg)) for x, _, _ in c.CORNER_POS_TRUNK_M]
+        np.testing.assert_allclose(corners, expected, atol=1e-9)
+
 
 def _settle(model: mujoco.MjModel, qpos: np.ndarray, ctrl: np.ndarray, duration_s: float) -> mujoco.MjData:
     data = mujoco.MjData(model)
