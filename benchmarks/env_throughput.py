@@ -34,7 +34,7 @@ import mujoco_warp as mjw  # noqa: E402
 import torch  # noqa: E402
 import warp as wp  # noqa: E402
 
-from benchmarks.provenance import git_commit  # noqa: E402
+from benchmarks.provenance import git_commit, write_result  # noqa: E402
 from sim import Go1Env, Go1EnvCfg, apply_overrides  # noqa: E402
 
 
@@ -191,11 +191,7 @@ def main(argv=None) -> int:
         "rows": rows,
     }
     slug = re.sub(r"[^a-z0-9]+", "-", card.lower()).strip("-") or "unknown"
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"env_throughput-{slug}-{datetime.date.today().strftime('%Y%m%d')}.json"
-    path.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {path}")
+    write_result(args.out, f"env_throughput-{slug}-{datetime.date.today().strftime('%Y%m%d')}.json", result)
     return 0
 
 

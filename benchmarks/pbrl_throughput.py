@@ -32,7 +32,7 @@ sys.path.insert(0, str(REPO))
 
 import torch  # noqa: E402
 
-from benchmarks.provenance import git_commit  # noqa: E402
+from benchmarks.provenance import git_commit, write_result  # noqa: E402
 
 from go1_stl.pbrl import (  # noqa: E402
     BufferCfg,
@@ -222,11 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         "rows": rows,
     }
     slug = "cpu" if device.type == "cpu" else re.sub(r"[^a-z0-9]+", "-", card.lower()).strip("-")
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"pbrl_throughput-{slug}-{datetime.date.today():%Y%m%d}.json"
-    path.write_text(json.dumps(result, indent=1) + "\n")
-    print(f"wrote {path}")
+    write_result(args.out, f"pbrl_throughput-{slug}-{datetime.date.today():%Y%m%d}.json", result)
     return 0
 
 

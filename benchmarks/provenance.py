@@ -1,7 +1,8 @@
-"""Where a benchmark result came from: commit and machine, the same way in every result file."""
+"""Where a benchmark result came from (commit, machine) and where it goes, the same way in every result file."""
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import subprocess
@@ -30,3 +31,13 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def write_result(out_dir: str | Path, file_name: str, record: dict) -> Path:
+    """Write `record` as `out_dir/file_name` (JSON), say where, and return the path."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / file_name
+    path.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"wrote {path}")
+    return path

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import math
 import sys
 from pathlib import Path
@@ -30,7 +29,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.provenance import git_commit  # noqa: E402
+from benchmarks.provenance import git_commit, write_result  # noqa: E402
 from go1_stl.evaluate import EvalCfg, evaluate  # noqa: E402
 from go1_stl.train.config import TrainCfg, resolve_config  # noqa: E402
 from go1_stl.train.trainer import Trainer, resume_config  # noqa: E402
@@ -108,11 +107,7 @@ def main() -> int:
         result["final"] = {k: m[k] for k in ("corner_error_cm", "height_error_cm", "pitch_error_deg", "fall_rate")}
         result["final"].update({k: m[k] for k in ("roll_error_deg", "lin_vel_error_m_s")})
         result["export"] = str(export)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"train-{args.target}-{cfg.mode}-seed{cfg.seed}-{card_name()}.json"
-    path.write_text(json.dumps(result, indent=2))
-    print(f"wrote {path}")
+    write_result(args.out, f"train-{args.target}-{cfg.mode}-seed{cfg.seed}-{card_name()}.json", result)
     return 0
 
 

@@ -37,7 +37,7 @@ import torch  # noqa: E402
 
 from go1_stl.train.distributed import torchrun_command  # noqa: E402
 from go1_stl.train.trainer import REACHED_CORNER_ERROR_M  # noqa: E402
-from benchmarks.provenance import git_commit  # noqa: E402
+from benchmarks.provenance import git_commit, write_result  # noqa: E402
 from benchmarks.train_results import card_name  # noqa: E402
 
 
@@ -141,11 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         "warmup_iterations": args.warmup_iterations,
         "torch": torch.__version__,
     }
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"train_scaling-{card}-{today.strftime('%Y%m%d')}.json"
-    path.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {path}")
+    write_result(args.out, f"train_scaling-{card}-{today.strftime('%Y%m%d')}.json", result)
     return 0
 
 

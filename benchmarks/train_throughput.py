@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import gc
-import json
 import shlex
 import statistics
 import sys
@@ -36,7 +35,7 @@ sys.path.insert(0, str(REPO))
 
 import torch  # noqa: E402
 
-from benchmarks.provenance import git_commit  # noqa: E402
+from benchmarks.provenance import git_commit, write_result  # noqa: E402
 from benchmarks.train_results import card_name  # noqa: E402
 from go1_stl.train.config import TrainCfg, resolve_config  # noqa: E402
 from go1_stl.train.trainer import Trainer  # noqa: E402
@@ -129,11 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         "sl_overhead": overhead,
         "baseline": "pbrl (reward model frozen after its budget) in the same process, same card",
     }
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / f"train_throughput-{card}-{today.strftime('%Y%m%d')}.json"
-    path.write_text(json.dumps(result, indent=2) + "\n")
-    print(f"wrote {path}")
+    write_result(args.out, f"train_throughput-{card}-{today.strftime('%Y%m%d')}.json", result)
     return 0
 
 
