@@ -87,8 +87,7 @@ def check_target(target: Target) -> None:
                 f"target is out of the Go1's reach: the {corner} hip would be at {h:.3f} m, the legs reach "
                 f"{lowest:.3f} to {highest:.3f} m (height_m={target.height_m:g}, pitch_deg={target.pitch_deg:g})"
             )
-    if target.pitch_deg == 0.0:
-        try:
-            stance_pose(target.height_m, target.slope_deg)
-        except ValueError as err:
-            raise TargetError(f"target is out of the Go1's reach: {err}") from None
+    try:  # the static stance deploy stands up into must exist too (joint ranges, not only leg length)
+        stance_pose(target.height_m, target.slope_deg, target.pitch_deg)
+    except ValueError as err:
+        raise TargetError(f"target is out of the Go1's reach: {err}") from None

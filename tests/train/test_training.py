@@ -96,6 +96,8 @@ class TestBadInput:
             (["--target", "moon"], "accepted targets are height20, slope30, custom"),
             (["--mode", "magic"], "accepted modes are stl, pbrl, sl, oracle"),
             (["--target", "custom", "--height-m", "0.6"], "out of the Go1's reach"),
+            # hips within leg length, but no static stance inside the joint ranges (deploy stands up into it)
+            (["--target", "custom", "--height-m", "0.3", "--pitch-deg", "-20", "--slope-deg", "30"], "RR_calf_joint"),
             (["--set", "ppo.learnin_rate=1"], "unknown config key 'ppo.learnin_rate'"),
             (["--resume", "/nonexistent/run"], "checkpoint not found"),
         ],
