@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import os
 import platform
+import shlex
 import subprocess
+import sys
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -31,6 +34,12 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or platform.machine()
+
+
+def result_header(card: str) -> dict:
+    """card, date, commit and the command line of this process: the first fields of a result file."""
+    return {"card": card, "date": dt.date.today().isoformat(), "commit": git_commit(),
+            "command": shlex.join(["python", *sys.argv])}
 
 
 def write_result(out_dir: str | Path, file_name: str, record: dict) -> Path:

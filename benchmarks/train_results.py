@@ -20,7 +20,6 @@ reward-model updates over the mean iteration time.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import math
 import sys
 from pathlib import Path
@@ -29,7 +28,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.provenance import git_commit, write_result  # noqa: E402
+from benchmarks.provenance import result_header, write_result  # noqa: E402
 from go1_stl.evaluate import EvalCfg, evaluate  # noqa: E402
 from go1_stl.train.config import TrainCfg, resolve_config  # noqa: E402
 from go1_stl.train.trainer import Trainer, resume_config  # noqa: E402
@@ -77,10 +76,7 @@ def main() -> int:
     print(f"{run_dir.name}: iteration {clock.iteration}/{cfg.iterations} ({status}), {clock.wall_s:.0f} s")
 
     result = {
-        "card": card_name(),
-        "date": dt.date.today().isoformat(),
-        "commit": git_commit(),
-        "command": "python " + " ".join(sys.argv),
+        **result_header(card_name()),
         "status": status,
         "target": trainer.target.as_dict(),
         "mode": cfg.mode,

@@ -37,7 +37,7 @@ import torch  # noqa: E402
 
 from go1_stl.train.distributed import torchrun_command  # noqa: E402
 from go1_stl.train.trainer import REACHED_CORNER_ERROR_M  # noqa: E402
-from benchmarks.provenance import git_commit, write_result  # noqa: E402
+from benchmarks.provenance import result_header, write_result  # noqa: E402
 from benchmarks.train_results import card_name  # noqa: E402
 
 
@@ -130,10 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     card = card_name() if args.device == "cuda" else "cpu"
     today = dt.date.today()
     result = {
-        "card": card,
-        "date": today.isoformat(),
-        "commit": git_commit(),
-        "command": shlex.join(["python", *sys.argv]),
+        **result_header(card),
         "rows": rows,
         "target": args.target,
         "mode": args.mode,

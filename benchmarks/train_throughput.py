@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import gc
-import shlex
 import statistics
 import sys
 import tempfile
@@ -35,7 +34,7 @@ sys.path.insert(0, str(REPO))
 
 import torch  # noqa: E402
 
-from benchmarks.provenance import git_commit, write_result  # noqa: E402
+from benchmarks.provenance import result_header, write_result  # noqa: E402
 from benchmarks.train_results import card_name  # noqa: E402
 from go1_stl.train.config import TrainCfg, resolve_config  # noqa: E402
 from go1_stl.train.trainer import Trainer  # noqa: E402
@@ -115,10 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     card = card_name() if args.device.startswith("cuda") else "cpu"
     today = dt.date.today()
     result = {
-        "card": card,
-        "date": today.isoformat(),
-        "commit": git_commit(),
-        "command": shlex.join(["python", *sys.argv]),
+        **result_header(card),
         "target": args.target,
         "preset": args.preset,
         "warmup_iterations": args.warmup_iterations,

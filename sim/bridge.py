@@ -32,7 +32,6 @@ from deploy.posture import posture_above_plane
 from deploy.timing import request_realtime, sleep_until
 from deploy.transport import DEFAULT_PORT, DEFAULT_ROBOT_ID, Keys, Receiver, Sender, endpoint, open_session
 from robots.go1 import constants as robot
-from robots.go1.kinematics import stance_pose
 from robots.go1.scenes import RobotModelError, home_state, scene_spec
 
 PHYSICS_DT_S = 1.0 / robot.PD_RATE_HZ
@@ -113,13 +112,8 @@ class SimBridge:
         slope = config.slope_deg if config.scene == "ramp" and config.xml_path is None else 0.0
         spec = scene_spec(config.scene, config.slope_deg, config.xml_path)
         spec.option.timestep = PHYSICS_DT_S
-        self._home_qpos, home_ctrl = home_state(slope)
-        if slope > 0.0:
-            # The default joints put the feet along the trunk's normal: on a 30 deg ramp the centre of
-            # mass is then 4 cm inside the rear feet, and off the stand the robot starts tipping over
-            # backwards at once (a 1.5 s stand-up falls, into any pose). Feet straight below the thigh
-            # joints, just touching the ramp, is a statically stable start.
-            self._home_qpos[7:] = home_ctrl[:] = stance_pose(robot.HOME_BASE_HEIGHT_M, slope)
+        # The default joints tip over backwards off the stand on a ramp (a 1.5 s stand-up falls).
+        self._home_qpos, home_ctrl = home_state(slope, legs_down_on_slope=True)
         if config.stand:
             # data = anchor (3), relative pose of body2 in body1 (pos 3, quat 4), torque scale, ...
             weld = np.zeros(12)

@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from robots.go1 import constants as c
+from robots.go1.kinematics import stance_pose
 
 ASSET_DIR = Path(__file__).resolve().parent
 ROBOT_XML = ASSET_DIR / "go1.xml"
@@ -106,9 +107,17 @@ def _check_robot(model: mujoco.MjModel) -> None:
         raise RobotModelError(f"robot actuators {names} do not match the Go1 order {c.ACTUATOR_NAMES}")
 
 
-def home_state(slope_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """(qpos, ctrl) of the home pose standing on ground inclined by `slope_deg` (0 = flat)."""
+def home_state(slope_deg: float = 0.0, legs_down_on_slope: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, ctrl) of the home pose standing on ground inclined by `slope_deg` (0 = flat).
+
+    The default joints put the feet along the trunk's normal: on a 30 deg ramp the centre of mass is
+    then 4 cm inside the rear feet and, left free, the robot tips over backwards at once.
+    `legs_down_on_slope` puts the feet straight below the thigh joints instead (just touching the
+    ramp), a statically stable start; on flat ground both are the default pose."""
     tilt = ground_quat(slope_deg)
     normal = np.array([-math.sin(math.radians(slope_deg)), 0.0, math.cos(math.radians(slope_deg))])
-    qpos = np.concatenate([c.HOME_BASE_HEIGHT_M * normal, tilt, c.DEFAULT_JOINT_POS_RAD])
-    return qpos, np.array(c.DEFAULT_JOINT_POS_RAD)
+    joints = np.array(c.DEFAULT_JOINT_POS_RAD)
+    if legs_down_on_slope and slope_deg > 0.0:
+        joints = np.array(stance_pose(c.HOME_BASE_HEIGHT_M, slope_deg))
+    qpos = np.concatenate([c.HOME_BASE_HEIGHT_M * normal, tilt, joints])
+    return qpos, joints.copy()
