@@ -44,7 +44,7 @@ class MujocoRollout:
         self.slope_deg = float(self.target["slope_deg"] if slope_deg is None else slope_deg)
         self.model = load_scene("ramp" if self.slope_deg > 0 else "flat", slope_deg=self.slope_deg)
         self.data = mujoco.MjData(self.model)
-        qpos, ctrl = home_state(self.slope_deg)
+        qpos, ctrl = home_state(self.slope_deg, legs_down_on_slope=True)
         if joint_offset_rad is not None:
             qpos[7:] += joint_offset_rad
         self.data.qpos[:], self.data.ctrl[:] = qpos, ctrl

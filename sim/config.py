@@ -75,6 +75,11 @@ class InitCfg:
     """Uniform half-width of each initial base angular velocity component."""
     base_height_offset_m: float = 0.0
     """Added to the spawn height."""
+    legs_down_on_slope: bool = True
+    """When the terrain has slopes, start every world with each foot straight below its thigh joint
+    (along gravity) at the `pose`'s height, for its slope and heading: a stable stance. False starts
+    in the flat-ground `pose` everywhere, which tips over on steep slopes. Flat-only terrain always
+    starts in `pose`."""
 
 
 @dataclass(slots=True)

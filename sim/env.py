@@ -79,6 +79,7 @@ from sim.config import EnvConfigError, Go1EnvCfg, validate
 from sim.contacts import GEOM_NONE, GEOM_TRUNK, GEOM_UNDESIRED, launch_contact_summary
 from sim.randomization import NUM_PARAMS, ModelIds, ModelViews, Randomizer
 from sim.terrain import (
+    LegsDownStance,
     SlopeCurriculum,
     body_z_row,
     gravity_vectors,
@@ -312,6 +313,10 @@ class Go1Env(VecEnv):
         self._init_height = h0 + cfg.init.base_height_offset_m
         self._init_quat = torch.tensor(quat0, dtype=torch.float32, device=dev)
         self._init_joints = torch.tensor(joints0, dtype=torch.float32, device=dev)
+        self._legs_down = (
+            LegsDownStance(h0, cfg.terrain.slope_deg_range[1], dev)
+            if cfg.init.legs_down_on_slope and cfg.terrain.slope_deg_range[1] > 0 else None
+        )
         self._arange = torch.arange(n, device=dev)
         self._rescue_qpos = torch.zeros(self.mj_model.nq, device=dev)
         self._rescue_qpos[self._root_q + 2] = self._init_height
@@ -673,7 +678,15 @@ class Go1Env(VecEnv):
         quat = quat_mul(quat_from_euler_xyz(roll, pitch, yaw), self._init_quat.expand(n, 4))
         pos = torch.zeros(n, 3, device=dev)
         pos[:, 2] = self._init_height
-        joints = self._init_joints + uniform(-i.joint_pos_noise_rad, i.joint_pos_noise_rad, n, 12)
+        # Terrain first: the start pose depends on the new slope.
+        slope = self.curriculum.sample(torch.rand(n, device=dev))
+        self.slope_rad.copy_(torch.where(mask, slope, self.slope_rad))
+        g = gravity_vectors(self.slope_rad)
+        self._gravity.copy_(g)
+        self._gravity_dir.copy_(g / robot.GRAVITY_M_S2)
+
+        joints = self._init_joints if self._legs_down is None else self._legs_down(self.slope_rad, yaw)
+        joints = joints + uniform(-i.joint_pos_noise_rad, i.joint_pos_noise_rad, n, 12)
         lin = uniform(-i.base_lin_vel_noise_m_s, i.base_lin_vel_noise_m_s, n, 3)
         ang = uniform(-i.base_ang_vel_noise_rad_s, i.base_ang_vel_noise_rad_s, n, 3)
         q, v, r, rv = self._qpos, self._qvel, self._root_q, self._root_v
@@ -686,13 +699,6 @@ class Go1Env(VecEnv):
         self._qacc_warmstart.copy_(torch.where(col, 0.0, self._qacc_warmstart))
         self._ctrl[:, self._act] = torch.where(col, self._default_joint_pos, self._ctrl[:, self._act])
         self._time.copy_(torch.where(mask, 0.0, self._time))
-
-        # Terrain: new slope -> this world's gravity.
-        slope = self.curriculum.sample(torch.rand(n, device=dev))
-        self.slope_rad.copy_(torch.where(mask, slope, self.slope_rad))
-        g = gravity_vectors(self.slope_rad)
-        self._gravity.copy_(g)
-        self._gravity_dir.copy_(g / robot.GRAVITY_M_S2)
 
         self.randomizer.reset(mask)
         self._resample_commands(mask)

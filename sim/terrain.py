@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 from robots.go1 import constants as robot
+from robots.go1.kinematics import stance_pose
 
 
 def gravity_vectors(slope_rad: torch.Tensor) -> torch.Tensor:
@@ -54,6 +56,42 @@ class SlopeCurriculum:
         new = self.max_slope_rad + torch.as_tensor(delta_deg, dtype=torch.float32, device=self.max_slope_rad.device) * (math.pi / 180.0)
         new = torch.clamp(new, self.low_rad, self.high_rad)
         self.max_slope_rad.copy_(new if mask is None else torch.where(mask, new, self.max_slope_rad))
+
+
+class LegsDownStance:
+    """Joint angles that put each foot straight below its thigh joint along the world's tilted
+    gravity, for any slope and heading: a statically stable start on a slope, where the flat-ground
+    pose tips the robot over (its feet lie along the ground normal).
+
+    `stance_pose` is tabulated once on a (slope, yaw) grid and interpolated bilinearly at reset, so a
+    reset stays a few batched tensor ops (graph-capturable, no host sync). Absolute angles, not
+    offsets to the settled pose: the settled pose's small left/right asymmetry, carried onto a
+    sideways slope, tips the robot over at some headings."""
+
+    SLOPE_STEP_DEG = 1.0
+    YAW_STEP_DEG = 5.0
+
+    def __init__(self, base_height_m: float, max_slope_deg: float, device: torch.device) -> None:
+        slopes = np.arange(0.0, max_slope_deg + 2 * self.SLOPE_STEP_DEG, self.SLOPE_STEP_DEG)
+        yaws = np.arange(-180.0, 180.0 + self.YAW_STEP_DEG / 2, self.YAW_STEP_DEG)
+        table = [[stance_pose(base_height_m, s, 0.0, y, clip_to_range=True) for y in yaws] for s in slopes]
+        self.joints_rad = torch.tensor(np.array(table), dtype=torch.float32, device=device)
+        """(slopes, yaws, 12) joint angles on the grid."""
+
+    def __call__(self, slope_rad: torch.Tensor, yaw_rad: torch.Tensor) -> torch.Tensor:
+        """(N, 12) joint angles of worlds with slope `slope_rad` (N,) and heading `yaw_rad` (N,)
+        relative to the uphill direction."""
+        n_slope, n_yaw = self.joints_rad.shape[:2]
+        s = torch.rad2deg(slope_rad) / self.SLOPE_STEP_DEG
+        y = (torch.remainder(torch.rad2deg(yaw_rad) + 180.0, 360.0)) / self.YAW_STEP_DEG
+        s0 = torch.clamp(torch.floor(s), 0, n_slope - 2).long()
+        y0 = torch.clamp(torch.floor(y), 0, n_yaw - 2).long()
+        ws = torch.clamp(s - s0, 0.0, 1.0).unsqueeze(1)
+        wy = torch.clamp(y - y0, 0.0, 1.0).unsqueeze(1)
+        t = self.joints_rad
+        low = t[s0, y0] * (1 - wy) + t[s0, y0 + 1] * wy
+        high = t[s0 + 1, y0] * (1 - wy) + t[s0 + 1, y0 + 1] * wy
+        return low * (1 - ws) + high * ws
 
 
 # Quaternions (w, x, y, z), batched over leading dims.

@@ -25,10 +25,11 @@ def run(args: argparse.Namespace) -> int:
     model = load_scene(args.scene, slope_deg=args.slope_deg, xml_path=args.xml)
     slope = args.slope_deg if args.scene == "ramp" and args.xml is None else 0.0
     data = mujoco.MjData(model)
-    qpos, ctrl = home_state(slope)
+    qpos, ctrl = home_state(slope, legs_down_on_slope=True)
     data.qpos[:] = qpos
     data.ctrl[:] = ctrl
     mujoco.mj_forward(model, data)
+    start = "the legs-down start" if slope > 0 else "home"
     print(f"scene        {args.xml or args.scene}" + (f" ({slope:g} deg)" if slope else ""))
     print(f"total mass   {model.body_mass.sum():.3f} kg")
     print(f"timestep     {model.opt.timestep * 1e3:.2f} ms, {len(c.JOINT_NAMES)} actuated joints")
@@ -41,11 +42,11 @@ def run(args: argparse.Namespace) -> int:
             f"{act.gainprm[0]:6.1f} {-act.biasprm[2]:6.2f} {act.forcerange[1]:8.2f}"
         )
     corners = np.array([data.site(s).xpos for s in c.CORNER_SITE_NAMES])
-    print("trunk corners at home (world, m): " + ", ".join(
+    print(f"trunk corners at {start} (world, m): " + ", ".join(
         f"{n} z={p[2]:.3f}" for n, p in zip(c.CORNER_NAMES, corners)))
     for _ in range(int(round(2.0 / model.opt.timestep))):
         mujoco.mj_step(model, data)
     quat = data.qpos[3:7]
-    print(f"after 2 s holding home: base z {data.qpos[2]:.3f} m, trunk tilt "
+    print(f"after 2 s holding {start}: base z {data.qpos[2]:.3f} m, trunk tilt "
           f"{math.degrees(2 * math.acos(min(1.0, abs(quat[0])))):.1f} deg")
     return 0

@@ -64,27 +64,41 @@ def rot_y(angle_rad: float) -> np.ndarray:
     return np.array([[cs, 0.0, sn], [0.0, 1.0, 0.0], [-sn, 0.0, cs]])
 
 
-def stance_pose(base_height_m: float, slope_deg: float = 0.0, pitch_deg: float = 0.0) -> tuple[float, ...]:
-    """Joint angles (12, Unitree order) of a static stance on ground rising towards +x by
-    `slope_deg`: trunk origin `base_height_m` above the ground (along its normal), trunk pitched
-    `pitch_deg` (nose up) relative to the ground, each foot vertically (along gravity) below its
-    thigh joint. These are the posture target's definitions (`go1_stl.targets`).
+def rot_z(angle_rad: float) -> np.ndarray:
+    cs, sn = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]])
 
-    Raises ValueError when a foot is out of reach or a joint leaves its range.
+
+def stance_pose(
+    base_height_m: float,
+    slope_deg: float = 0.0,
+    pitch_deg: float = 0.0,
+    yaw_deg: float = 0.0,
+    clip_to_range: bool = False,
+) -> tuple[float, ...]:
+    """Joint angles (12, Unitree order) of a static stance on ground rising by `slope_deg`: trunk
+    origin `base_height_m` above the ground (along its normal), trunk pitched `pitch_deg` (nose up)
+    relative to the ground, heading `yaw_deg` away from the uphill direction (0 = facing uphill, as
+    the env's reset yaw), each foot vertically (along gravity) below its thigh joint. These are the
+    posture target's definitions (`go1_stl.targets`).
+
+    Raises ValueError when a foot is out of reach or, unless `clip_to_range`, a joint leaves its range.
     """
     slope = math.radians(slope_deg)
-    normal_w = rot_y(-slope) @ np.array([0.0, 0.0, 1.0])
-    trunk_to_world = rot_y(-slope - math.radians(pitch_deg))
-    base_w = base_height_m * normal_w
+    # Worked in the ground frame under the trunk: z along the ground normal, x along the trunk's heading.
+    gravity_g = rot_z(-math.radians(yaw_deg)) @ np.array([-math.sin(slope), 0.0, -math.cos(slope)])
+    trunk_to_ground = rot_y(-math.radians(pitch_deg))
+    base_g = np.array([0.0, 0.0, base_height_m])
     pose: list[float] = []
     for leg, hip_pos in zip(c.LEG_NAMES, c.HIP_POS_TRUNK_M):
         thigh_joint_t = np.array(hip_pos) + np.array([0.0, leg_side_sign(leg) * c.THIGH_OFFSET_Y_M, 0.0])
-        thigh_joint_w = base_w + trunk_to_world @ thigh_joint_t
-        # Foot centre sits FOOT_RADIUS_M above the plane n.p = 0, straight below the thigh joint.
-        drop_m = (normal_w @ thigh_joint_w - c.FOOT_RADIUS_M) / normal_w[2]
-        foot_w = thigh_joint_w - np.array([0.0, 0.0, drop_m])
-        foot_t = trunk_to_world.T @ (foot_w - base_w) - np.array(hip_pos)
+        thigh_joint_g = base_g + trunk_to_ground @ thigh_joint_t
+        # Foot centre sits FOOT_RADIUS_M above the ground, straight down (along gravity) from the thigh joint.
+        foot_g = thigh_joint_g + gravity_g * (c.FOOT_RADIUS_M - thigh_joint_g[2]) / gravity_g[2]
+        foot_t = trunk_to_ground.T @ (foot_g - base_g) - np.array(hip_pos)
         pose.extend(leg_ik(leg, foot_t))
+    if clip_to_range:
+        return tuple(float(q) for q in np.clip(pose, c.JOINT_LOWER_RAD, c.JOINT_UPPER_RAD))
     for name, q, lo, hi in zip(c.JOINT_NAMES, pose, c.JOINT_LOWER_RAD, c.JOINT_UPPER_RAD):
         if not lo <= q <= hi:
             pitch = f" pitched {pitch_deg:g} deg" if pitch_deg else ""

@@ -65,7 +65,8 @@ class TestStanding:
         to the slope, front feet unloaded, rear shanks touching) and comes to rest there, neither
         sliding nor falling. (Across or down a 30 deg slope the zero-action home pose tips over:
         standing there is the policy's job.)"""
-        env = quiet_env(2, 30.0, **{"randomization.friction.mode": "startup", "randomization.friction.range": (1.0, 1.0)})
+        env = quiet_env(2, 30.0, **{"init.legs_down_on_slope": False, "randomization.friction.mode": "startup",
+                                    "randomization.friction.range": (1.0, 1.0)})
         assert torch.allclose(env.slope_rad, torch.tensor(math.radians(30.0)))
         start = env.qpos[:, :2].clone()
         for _ in range(100):
@@ -75,6 +76,28 @@ class TestStanding:
         assert (env.base_pos_w[:, :2] - start).norm(dim=1).max() < 0.25, "no sliding down the slope"
         assert env.qvel[:, :6].abs().max() < 0.05, "at rest after 2 s"
         assert env.foot_contact[:, 2:].all(), "the rear feet hold the slope"
+
+    @pytest.mark.parametrize("heading_deg", [-180, -135, -90, -45, 0, 45, 90, 135])
+    def test_the_legs_down_start_held_stands_on_a_30_deg_ramp_at_any_heading(self, heading_deg):
+        """The reset on a slope (init.legs_down_on_slope) puts each foot below its thigh joint along
+        gravity. Holding those joints for 1.5 s the robot stands, whichever way it faces (friction
+        0.8); the flat-ground start held the same way falls at most headings."""
+
+        def falls(legs_down: bool) -> bool:
+            env = quiet_env(1, 30.0, **{"init.legs_down_on_slope": legs_down,
+                                        "init.yaw_range_rad": (math.radians(heading_deg),) * 2,
+                                        "randomization.friction.mode": "startup",
+                                        "randomization.friction.range": (0.8, 0.8)})
+            hold = (env.qpos[:, 7:] - torch.tensor(c.DEFAULT_JOINT_POS_RAD)) / c.ACTION_SCALE_RAD
+            fell = False
+            for _ in range(75):
+                _, _, done, _ = env.step(hold)
+                fell |= bool(done[0])
+            return fell
+
+        assert not falls(legs_down=True)
+        if heading_deg in (-90, 45, 90):
+            assert falls(legs_down=False)
 
 
 def test_a_world_pushed_hard_falls_and_is_reset_while_the_others_are_untouched():
@@ -103,8 +126,9 @@ class TestRandomizationChangesPhysics:
         env = quiet_env(2, 30.0, **{"randomization.friction.mode": "startup"})
         env.randomizer.set("friction", torch.tensor([0.2, 1.25]))
         start = env.qpos[:, 0].clone()
+        hold = (env.qpos[:, 7:] - torch.tensor(c.DEFAULT_JOINT_POS_RAD)) / c.ACTION_SCALE_RAD
         for _ in range(50):
-            env.step(zeros(env))
+            env.step(hold)
         slide = start - env.base_pos_w[:, 0]  # downhill is -x
         assert slide[0] > 0.5, f"friction 0.2 < tan 30 deg slides down: {slide.tolist()}"
         assert slide[1] < 0.25 and slide[0] > 3.0 * slide[1]
