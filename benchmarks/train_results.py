@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -28,7 +29,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.provenance import result_header, write_result  # noqa: E402
+from benchmarks.provenance import cpu_model, result_header, write_result  # noqa: E402
 from go1_stl.evaluate import EvalCfg, evaluate  # noqa: E402
 from go1_stl.train.config import TrainCfg, resolve_config  # noqa: E402
 from go1_stl.train.trainer import Trainer, resume_config  # noqa: E402
@@ -37,7 +38,7 @@ from go1_stl.train.trainer import Trainer, resume_config  # noqa: E402
 
 
 def card_name() -> str:
-    return torch.cuda.get_device_name(0).replace(" ", "_") if torch.cuda.is_available() else "cpu"
+    return torch.cuda.get_device_name(0).replace(" ", "_") if torch.cuda.is_available() else f"vm-{os.cpu_count()}cpu"
 
 
 def main() -> int:
@@ -77,6 +78,7 @@ def main() -> int:
 
     result = {
         **result_header(card_name()),
+        **({} if torch.cuda.is_available() else {"cpu_model": cpu_model()}),
         "status": status,
         "target": trainer.target.as_dict(),
         "mode": cfg.mode,

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import subprocess
 import sys
 
@@ -20,7 +21,7 @@ def test_train_results_resumes_across_calls_and_writes_the_issue_fields(tmp_path
                "--runs-dir", str(tmp_path / "runs"), "--out", str(tmp_path / "out"), "--eval-episodes", "2"]  # fmt: skip
     first = subprocess.run(command, capture_output=True, text=True, cwd=REPO_ROOT, timeout=600)
     assert first.returncode == 0, first.stderr
-    result_file = tmp_path / "out" / "train-slope30-stl-seed3-cpu.json"
+    result_file = tmp_path / "out" / f"train-slope30-stl-seed3-vm-{os.cpu_count()}cpu.json"
     partial = json.loads(result_file.read_text())
     assert partial["status"] == "partial" and partial["iterations"] == 1 and "final" not in partial
 
