@@ -25,7 +25,6 @@ from deploy.posture import Posture, posture_above_plane
 from robots.go1 import constants as robot
 from robots.go1.scenes import ROBOT_XML, load_robot
 
-GRAVITY_M_S2 = 9.81
 MAX_COM_RATE_M_S = 3.0
 """Bound on the centre of mass's rate along the normal that seeds a flight; a Go1 jumps at under
 2 m/s, a larger finite difference is a jump in the estimate (a new plane), not a motion."""
@@ -155,7 +154,7 @@ class PostureEstimator:
         lowest_m = self.lowest_point_m(n)
         if self._com_height_m is None:
             return lowest_m, False
-        gn = GRAVITY_M_S2 * n[2]  # gravity's pull along the normal
+        gn = robot.GRAVITY_M_S2 * n[2]  # gravity's pull along the normal
         predicted_m = self._com_height_m + self._com_rate_m_s * self._dt_s - 0.5 * gn * self._dt_s**2
         if com_m - predicted_m >= lowest_m:
             return lowest_m, False
