@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from go1_stl.export import PolicySidecar, load_policy_sidecar
+from go1_stl.targets import default_command
 
 
 @dataclass
@@ -32,8 +34,9 @@ class EvalCfg:
     """Domain randomisation and observation noise as in training (default: nominal physics)."""
     mujoco: bool = False
     """Also run one episode in C MuJoCo on the inclined-plane scene."""
-    command: tuple[float, float, float] = (0.5, 0.0, 0.0)
-    """Velocity command of the C MuJoCo episode (vx, vy, yaw rate)."""
+    command: tuple[float, float, float] | None = None
+    """Velocity command of the C MuJoCo episode (vx, vy, yaw rate); None: 0.5 m/s forward for a
+    walking target, zero for one that holds its posture (`mujoco_rollout.default_command`)."""
     plot_worlds: int = 4
     seed: int = 0
 
@@ -43,6 +46,8 @@ def evaluate(policy_path: Path, out_dir: Path, cfg: EvalCfg) -> dict[str, Any]:
     sidecar = load_policy_sidecar(policy_path)
     out_dir.mkdir(parents=True, exist_ok=True)
     target = sidecar.data["target"]
+    command = default_command(target) if cfg.command is None else cfg.command
+    cfg = dataclasses.replace(cfg, command=tuple(command))
     result: dict[str, Any] = {"policy": str(sidecar.path), "target": target, "config": cfg.__dict__ | {"command": list(cfg.command)}}
     batched, series = evaluate_batched(sidecar, cfg)
     result["batched_env"] = batched

@@ -16,6 +16,7 @@ from deploy.policy import OnnxPolicy
 from deploy.posture import corner_error_m, corner_targets_m, posture_above_plane
 from go1_stl import observation as obs_layout
 from go1_stl.export import PolicySidecar
+from go1_stl.targets import default_command
 from robots.go1 import constants as robot
 from robots.go1 import home_state, load_scene
 
@@ -36,7 +37,7 @@ class MujocoRollout:
     def __init__(
         self,
         sidecar: PolicySidecar,
-        command: tuple[float, float, float],
+        command: tuple[float, float, float] | None = None,
         slope_deg: float | None = None,
         joint_offset_rad: np.ndarray | None = None,
     ) -> None:
@@ -55,7 +56,7 @@ class MujocoRollout:
         self._decimation = int(round(robot.CONTROL_DT_S / self.model.opt.timestep))
         self._default = np.array(robot.DEFAULT_JOINT_POS_RAD)
         self._scale = np.array(obs_layout.OBS_SCALE)
-        self.command = np.array(command, dtype=np.float64)
+        self.command = np.array(default_command(self.target) if command is None else command, dtype=np.float64)
         self._corner_targets = corner_targets_m(self.target["height_m"], self.target["pitch_deg"])
         self._last_action = np.zeros(robot.NUM_JOINTS)
         self._rot_flat = np.zeros(9)

@@ -44,9 +44,22 @@ class Target:
 
 
 PRESETS: dict[str, Target] = {
-    "height20": Target("height20", height_m=0.20, pitch_deg=0.0, slope_deg=0.0),
-    "slope30": Target("slope30", height_m=0.20, pitch_deg=0.0, slope_deg=30.0),
+    # Appendix C.1's two objectives: the level posture while walking at commanded velocities, and the
+    # same height sustained on a 30 deg slope (a posture held, no walking asked for).
+    "height20": Target("height20", height_m=0.20, pitch_deg=0.0, slope_deg=0.0, walk=True),
+    "slope30": Target("slope30", height_m=0.20, pitch_deg=0.0, slope_deg=30.0, walk=False),
 }
+
+
+WALK_COMMAND = (0.5, 0.0, 0.0)
+"""Velocity command (vx m/s, vy m/s, yaw rad/s) of a single test episode (eval --mujoco, play) of a
+walking target."""
+
+
+def default_command(target: dict) -> tuple[float, float, float]:
+    """A single test episode's command: WALK_COMMAND for a target trained walking, zero for one that
+    holds its posture (a sidecar written before `walk` existed walked)."""
+    return WALK_COMMAND if target.get("walk", True) else (0.0, 0.0, 0.0)
 
 
 def resolve_target(
@@ -54,15 +67,18 @@ def resolve_target(
     height_m: float | None = None,
     pitch_deg: float | None = None,
     slope_deg: float | None = None,
+    walk: bool | None = None,
 ) -> Target:
-    """A preset, optionally overridden; `name="custom"` starts from level 0.20 m on flat ground."""
+    """A preset, optionally overridden; `name="custom"` starts from level 0.20 m on flat ground,
+    walking."""
     if name == "custom":
         base = Target("custom")
     elif name in PRESETS:
         base = PRESETS[name]
     else:
         raise TargetError(f"unknown target '{name}': accepted targets are {', '.join([*PRESETS, 'custom'])}")
-    overrides = {k: v for k, v in (("height_m", height_m), ("pitch_deg", pitch_deg), ("slope_deg", slope_deg)) if v is not None}
+    overrides = {k: v for k, v in (("height_m", height_m), ("pitch_deg", pitch_deg), ("slope_deg", slope_deg),
+                                   ("walk", walk)) if v is not None}
     target = replace(base, **overrides)
     if overrides and name != "custom":
         target = replace(target, name=f"{name}-custom")

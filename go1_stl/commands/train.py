@@ -20,6 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--height-m", type=float, default=None, help="target base height above the ground (m)")
     parser.add_argument("--pitch-deg", type=float, default=None, help="target trunk pitch relative to the ground (deg, nose up > 0)")
     parser.add_argument("--slope-deg", type=float, default=None, help="ground slope (deg, 0 to 30)")
+    parser.add_argument("--walk", action=argparse.BooleanOptionalAction, default=None,
+                        help="sample velocity commands (walking) or hold the posture with zero commands "
+                             "(default: the target's; height20 walks, slope30 holds)")
     parser.add_argument("--mode", default="stl", help=f"{', '.join(MODES)} (default: stl = teacher + self-learning)")
     parser.add_argument("--preset", default="auto",
                         help=f"{', '.join(PRESETS)}; auto = gpu with CUDA, else a small CPU run of a few minutes")
@@ -54,7 +57,7 @@ def overrides_from(args: argparse.Namespace) -> dict:
         out[key.strip()] = value.strip()
     flags = {
         "target": args.target, "height_m": args.height_m, "pitch_deg": args.pitch_deg, "slope_deg": args.slope_deg,
-        "mode": args.mode, "preset": args.preset, "seed": args.seed, "device": args.device, "num_envs": args.num_envs,
+        "walk": args.walk, "mode": args.mode, "preset": args.preset, "seed": args.seed, "device": args.device, "num_envs": args.num_envs,
         "iterations": args.iterations, "feedback.budget": args.feedback, "run_name": args.run_name,
         "log_root": args.log_root,
     }
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
     if args.gpus is not None and "WORLD_SIZE" in os.environ:
         raise UserError("--gpus starts its own torchrun processes: leave it out when launching with torchrun")
     if not args.resume:  # the common mistakes, before torch and the simulator load
-        resolve_target(args.target, args.height_m, args.pitch_deg, args.slope_deg)
+        resolve_target(args.target, args.height_m, args.pitch_deg, args.slope_deg, args.walk)
         if args.mode not in MODES:
             raise TrainConfigError(f"unknown mode '{args.mode}': accepted modes are {', '.join(MODES)}")
 

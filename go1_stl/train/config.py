@@ -126,6 +126,8 @@ class TrainCfg:
     height_m: float | None = None
     pitch_deg: float | None = None
     slope_deg: float | None = None
+    walk: bool | None = None
+    """Velocity commands sampled (True) or zero (False); None = the target's (height20 walks, slope30 holds)."""
     mode: str = "stl"
     preset: str = "auto"
     """auto: gpu when CUDA is available, else cpu. cpu: a small run that finishes in minutes.
@@ -221,6 +223,8 @@ def _literal(key: str, value: Any) -> Any:
 
 def _coerce(key: str, value: Any, current: Any) -> Any:
     """Parse command-line strings into the type of the field's current value."""
+    if isinstance(value, str) and value.lower() in ("true", "false") and (current is None or isinstance(current, bool)):
+        value = value.lower() == "true"
     if isinstance(current, str) or (current is None and isinstance(value, str) and not _is_number(value)):
         if not isinstance(value, str):
             raise TrainConfigError(f"config key '{key}' takes a string, got {value!r}")
@@ -235,8 +239,8 @@ def _coerce(key: str, value: Any, current: Any) -> Any:
             raise TrainConfigError(f"config key '{key}' takes an integer, got {value!r}")
         return int(value)
     if isinstance(current, float) or current is None:
-        if value is None:
-            return None
+        if value is None or (current is None and isinstance(value, bool)):
+            return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise TrainConfigError(f"config key '{key}' takes a number, got {value!r}")
         return float(value)
@@ -268,6 +272,8 @@ def validate(cfg: TrainCfg) -> None:
             raise TrainConfigError(f"{key} = {value}: accepted values are integers >= 1")
     if cfg.seed < 0:
         raise TrainConfigError(f"seed = {cfg.seed}: accepted values are integers >= 0")
+    if cfg.walk is not None and not isinstance(cfg.walk, bool):
+        raise TrainConfigError(f"walk = {cfg.walk!r}: accepted values are true and false")
     fb = cfg.feedback
     if fb.budget < 0:
         raise TrainConfigError(f"feedback.budget = {fb.budget}: accepted values are integers >= 0")
@@ -285,6 +291,10 @@ def validate(cfg: TrainCfg) -> None:
                 raise TrainConfigError(f"unknown reward term '{name}' in reward.{group}: valid names are {', '.join(TERM_NAMES)}")
 
 
+FIELDS_ADDED_SINCE_V1: dict[str, Any] = {"walk": True}
+"""Fields newer than some version-1 configs, with the value the runs that wrote those configs had."""
+
+
 def to_dict(cfg: TrainCfg) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
@@ -298,7 +308,7 @@ def from_dict(data: Mapping[str, Any]) -> TrainCfg:
         )
     out = TrainCfg()
     for f in dataclasses.fields(TrainCfg):
-        value = data[f.name]
+        value = data[f.name] if f.name in data else FIELDS_ADDED_SINCE_V1[f.name]
         current = getattr(out, f.name)
         if dataclasses.is_dataclass(current):
             kwargs = {}

@@ -195,7 +195,7 @@ class Trainer:
         if self.world.is_main:
             self.run_dir.mkdir(parents=True, exist_ok=True)
         self.verbose = verbose = verbose and self.world.is_main
-        self.target = resolve_target(cfg.target, cfg.height_m, cfg.pitch_deg, cfg.slope_deg)
+        self.target = resolve_target(cfg.target, cfg.height_m, cfg.pitch_deg, cfg.slope_deg, cfg.walk)
         torch.manual_seed(cfg.seed)
         self.device = torch.device(cfg.device)
 

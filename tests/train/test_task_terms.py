@@ -67,3 +67,28 @@ def test_oracle_weights_are_the_teacher_reward(cfg):
     weights = task.env_overrides(learned, resolve_target("height20"))["rewards.weights"]
     assert weights["base_height_l2"] == 0.0 and weights["orientation_l2"] == 0.0, "learned modes see posture only through r̂"
     assert weights["track_lin_vel_xy_exp"] == 1.0 and weights["action_rate_l2"] == -0.01
+
+
+def test_slope30_holds_its_posture_and_height20_walks(cfg):
+    """Appendix C.1: height20 walks at commanded velocities, slope30 sustains the posture (zero
+    commands); --walk / --no-walk overrides either and makes it a custom target."""
+    zero = (0.0, 0.0)
+    slope = task.env_overrides(cfg, resolve_target("slope30"))
+    assert slope["commands.lin_vel_x_m_s"] == slope["commands.lin_vel_y_m_s"] == slope["commands.ang_vel_z_rad_s"] == zero
+    assert "commands.lin_vel_x_m_s" not in task.env_overrides(cfg, resolve_target("height20"))
+    walking = resolve_target("slope30", walk=True)
+    assert walking.walk and walking.name == "slope30-custom"
+    assert "commands.lin_vel_x_m_s" not in task.env_overrides(cfg, walking)
+    assert not resolve_target("height20", walk=False).walk
+
+
+def test_walk_setting_from_the_command_line_and_from_older_run_configs():
+    from go1_stl.train.config import TrainConfigError, from_dict, to_dict
+
+    assert resolve_config(TrainCfg(), {"walk": "false"}, cuda_available=False).walk is False
+    assert resolve_config(TrainCfg(), {"walk": True}, cuda_available=False).walk is True
+    with pytest.raises(TrainConfigError, match="walk = 'maybe'"):
+        resolve_config(TrainCfg(), {"walk": "maybe"}, cuda_available=False)
+    older = to_dict(TrainCfg())
+    del older["walk"]
+    assert from_dict(older).walk is True, "runs from before the setting all walked"
