@@ -12,7 +12,6 @@ a termination rather than the time limit).
 from __future__ import annotations
 
 import json
-import math
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
@@ -63,7 +62,7 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
     import torch
 
     from go1_stl.targets import Target
-    from go1_stl.train.task import pitch_roll_deg
+    from go1_stl.train.task import pitch_roll_deg, target_env_overrides
     from sim import Go1Env, Go1EnvCfg, apply_overrides
 
     target = Target(**sidecar.data["target"])
@@ -72,16 +71,12 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
         "device": cfg.device,
         "seed": cfg.seed,
         "episode_length_s": cfg.episode_length_s,
-        "target.height_m": target.height_m,
-        "target.pitch_rad": math.radians(target.pitch_deg),
+        **target_env_overrides(target),
         "terrain.slope_deg_range": (target.slope_deg, target.slope_deg),
         "terrain.curriculum": False,
         "randomization.enabled": cfg.randomize,
         "noise.enabled": cfg.randomize,
     }
-    if not target.walk:
-        overrides.update({"commands.lin_vel_x_m_s": (0.0, 0.0), "commands.lin_vel_y_m_s": (0.0, 0.0),
-                          "commands.ang_vel_z_rad_s": (0.0, 0.0)})
     env = Go1Env(apply_overrides(Go1EnvCfg(), overrides), verbose=False)
     policy = torch.jit.load(str(sidecar.path.parent / sidecar.data["torchscript"]), map_location=env.device).eval()
     n = env.num_envs

@@ -35,6 +35,26 @@ def rm_input_dim(cfg: TrainCfg) -> int:
     return RM_STATE_DIM + (robot.NUM_JOINTS if cfg.feedback.rm_uses_action else 0)
 
 
+FRICTION_MARGIN_OVER_SLOPE = 0.1
+"""On a slope the feet's friction is drawn from at least tan(slope) + this margin."""
+
+
+def target_env_overrides(target: Target) -> dict:
+    """The env settings a target implies, the same in training and evaluation: its posture, zero
+    commands for a held posture and, on a slope, feet that can grip it. Below tan(slope) of friction
+    no policy keeps the robot from sliding down (Coulomb), so such worlds would only teach falling."""
+    from sim.config import RandomizationCfg
+
+    out = {"target.height_m": target.height_m, "target.pitch_rad": math.radians(target.pitch_deg)}
+    if not target.walk:
+        out.update({"commands.lin_vel_x_m_s": (0.0, 0.0), "commands.lin_vel_y_m_s": (0.0, 0.0), "commands.ang_vel_z_rad_s": (0.0, 0.0)})
+    if target.slope_deg > 0.0:
+        low, high = RandomizationCfg().friction.range
+        grip = math.tan(math.radians(target.slope_deg)) + FRICTION_MARGIN_OVER_SLOPE
+        out["randomization.friction.range"] = (max(low, grip), max(high, grip))
+    return out
+
+
 def env_overrides(cfg: TrainCfg, target: Target) -> dict:
     """Dotted sim.Go1EnvCfg overrides for this run; the user's `env.*` overrides come last."""
     from sim.rewards import TERM_NAMES
@@ -50,14 +70,11 @@ def env_overrides(cfg: TrainCfg, target: Target) -> dict:
         "device": cfg.device,
         "seed": cfg.seed,
         "rewards.weights": weights,
-        "target.height_m": target.height_m,
-        "target.pitch_rad": math.radians(target.pitch_deg),
+        **target_env_overrides(target),
         "terrain.slope_deg_range": (0.0, target.slope_deg),
         "terrain.curriculum": cfg.curriculum.enabled and target.slope_deg > 0.0,
         "terrain.initial_max_slope_deg": min(cfg.curriculum.start_deg, target.slope_deg),
     }
-    if not target.walk:
-        out.update({"commands.lin_vel_x_m_s": (0.0, 0.0), "commands.lin_vel_y_m_s": (0.0, 0.0), "commands.ang_vel_z_rad_s": (0.0, 0.0)})
     out.update(cfg.env)
     return out
 

@@ -92,3 +92,18 @@ def test_walk_setting_from_the_command_line_and_from_older_run_configs():
     older = to_dict(TrainCfg())
     del older["walk"]
     assert from_dict(older).walk is True, "runs from before the setting all walked"
+
+
+def test_slope_targets_train_and_evaluate_on_feet_that_can_grip_the_slope(cfg):
+    """Below tan(slope) of friction nothing holds a posture on the slope; the friction floor is the
+    same for training and for `eval --randomize`."""
+    from sim.config import RandomizationCfg
+
+    default_low, default_high = RandomizationCfg().friction.range
+    low, high = task.env_overrides(cfg, resolve_target("slope30"))["randomization.friction.range"]
+    assert low == pytest.approx(math.tan(math.radians(30.0)) + task.FRICTION_MARGIN_OVER_SLOPE) and low > default_low
+    assert high == default_high
+    assert "randomization.friction.range" not in task.env_overrides(cfg, resolve_target("height20"))
+    user = resolve_config(TrainCfg(), {"preset": "tiny", "device": "cpu", "env": {"randomization.friction.range": (0.2, 0.3)}},
+                          cuda_available=False)
+    assert task.env_overrides(user, resolve_target("slope30"))["randomization.friction.range"] == (0.2, 0.3), "the user's word is last"
