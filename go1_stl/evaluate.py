@@ -6,7 +6,9 @@ an independent check of the tilted-gravity terrain used in training.
 Metrics (each a mean over the steps of every world's first episode, up to its end):
 corner_error_cm (E of Appendix C.1), height_error_cm, pitch_error_deg, roll_error_deg,
 lin_vel_error_m_s (commanded vs. measured planar velocity), fall_rate (first episodes that ended in
-a termination rather than the time limit).
+a termination rather than the time limit); on a slope also fall_rate_by_heading, the fall rate of
+the episodes by the heading they started with relative to the uphill direction (a posture on a
+slope is hardest across it).
 """
 
 from __future__ import annotations
@@ -85,6 +87,8 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
     sums = torch.zeros(6, device=env.device)
     plot_n = min(cfg.plot_worlds, n)
     trace: list[torch.Tensor] = []
+    w, x, y, z = env.qpos[:, 3:7].unbind(-1)  # measurements (base_quat_wxyz) describe the last step; none ran yet
+    start_yaw_deg = torch.rad2deg(torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
     obs = env.get_observations()
     with torch.no_grad():
         for _ in range(env.max_episode_length):
@@ -116,6 +120,8 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
         "episode_length_s": cfg.episode_length_s,
         "slope_deg": target.slope_deg,
     }
+    if target.slope_deg > 0.0:
+        metrics["fall_rate_by_heading"] = falls_by_heading(start_yaw_deg.cpu(), fell.cpu())
     stacked = torch.stack(trace).cpu().numpy()  # (T, 4, plot_n)
     series = {
         "time_s": np.arange(stacked.shape[0]) * env.step_dt,
@@ -124,6 +130,26 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
         "corner_error_m": np.where(stacked[:, 3] > 0, stacked[:, 2], np.nan),
     }
     return metrics, series
+
+
+HEADING_SECTORS_DEG: dict[str, tuple[float, float]] = {
+    "uphill": (-45.0, 45.0), "across, uphill on the right": (45.0, 135.0),
+    "across, uphill on the left": (-135.0, -45.0), "downhill": (135.0, 225.0),
+}
+"""Start headings relative to the uphill direction (yaw 0 faces uphill, positive turns left)."""
+
+
+def falls_by_heading(start_yaw_deg, fell) -> dict[str, dict[str, float]]:
+    """{sector: {"episodes", "fall_rate"}} of the episodes by the heading they started with."""
+    import torch
+
+    out = {}
+    for name, (low, high) in HEADING_SECTORS_DEG.items():
+        yaw = torch.remainder(start_yaw_deg - low, 360.0) + low  # into [low, low + 360)
+        inside = yaw < high
+        count = int(inside.sum())
+        out[name] = {"episodes": count, "fall_rate": float(fell[inside].float().mean()) if count else float("nan")}
+    return out
 
 
 def evaluate_c_mujoco(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, float], dict[str, np.ndarray]]:

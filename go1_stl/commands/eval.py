@@ -56,5 +56,9 @@ def run(args: argparse.Namespace) -> int:
         falls = m["fall_rate"] if "fall_rate" in m else float(m["fell"])
         print(f"{name:16s} {m['corner_error_cm']:8.2f} {m['height_error_cm']:8.2f} {m['pitch_error_deg']:7.2f} "
               f"{m['roll_error_deg']:7.2f} {m['lin_vel_error_m_s']:7.2f} {falls:6.2f}")
+    if "fall_rate_by_heading" in result["batched_env"]:
+        sectors = result["batched_env"]["fall_rate_by_heading"]
+        print("falls by start heading: " + ", ".join(
+            f"{name} {v['fall_rate']:.2f} ({v['episodes']})" for name, v in sectors.items()))
     print(f"wrote {out / 'eval.json'} and {out / 'posture.png'}")
     return 0

@@ -119,3 +119,14 @@ class TestBadInput:
         torch.save(state, tmp_path / "model_1.pt")
         with pytest.raises(TrainConfigError, match="incompatible"):
             resume_config(tmp_path, {})
+
+
+def test_falls_are_counted_by_the_heading_each_episode_started_with():
+    from go1_stl.evaluate import falls_by_heading
+
+    yaw = torch.tensor([0.0, 30.0, -44.0, 90.0, -90.0, 180.0, -170.0, 140.0])
+    fell = torch.tensor([False, True, False, True, False, True, True, False])
+    sectors = falls_by_heading(yaw, fell)
+    assert {k: v["episodes"] for k, v in sectors.items()} == {
+        "uphill": 3, "across, uphill on the right": 1, "across, uphill on the left": 1, "downhill": 3}
+    assert sectors["uphill"]["fall_rate"] == pytest.approx(1 / 3) and sectors["downhill"]["fall_rate"] == pytest.approx(2 / 3)
