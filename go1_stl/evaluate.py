@@ -13,8 +13,8 @@ slope is hardest across it).
 
 from __future__ import annotations
 
-import json
 import dataclasses
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,7 +37,7 @@ class EvalCfg:
     """Also run one episode in C MuJoCo on the inclined-plane scene."""
     command: tuple[float, float, float] | None = None
     """Velocity command of the C MuJoCo episode (vx, vy, yaw rate); None: 0.5 m/s forward for a
-    walking target, zero for one that holds its posture (`mujoco_rollout.default_command`)."""
+    walking target, zero for one that holds its posture (`go1_stl.targets.default_command`)."""
     plot_worlds: int = 4
     seed: int = 0
 
@@ -66,6 +66,7 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
     from go1_stl.targets import Target
     from go1_stl.train.task import pitch_roll_deg, target_env_overrides
     from sim import Go1Env, Go1EnvCfg, apply_overrides
+    from sim.terrain import quat_yaw
 
     target = Target(**sidecar.data["target"])
     overrides: dict[str, Any] = {
@@ -87,8 +88,8 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
     sums = torch.zeros(6, device=env.device)
     plot_n = min(cfg.plot_worlds, n)
     trace: list[torch.Tensor] = []
-    w, x, y, z = env.qpos[:, 3:7].unbind(-1)  # measurements (base_quat_wxyz) describe the last step; none ran yet
-    start_yaw_deg = torch.rad2deg(torch.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+    # From qpos: the measurements (base_quat_wxyz) describe the last step, and none has run yet.
+    start_yaw_deg = torch.rad2deg(quat_yaw(env.qpos[:, 3:7]))
     obs = env.get_observations()
     with torch.no_grad():
         for _ in range(env.max_episode_length):

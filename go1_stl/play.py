@@ -43,7 +43,7 @@ class PlayCfg:
     angles by up to training's reset noise (sim.config.InitCfg.joint_pos_noise_rad)."""
     command: tuple[float, float, float] | None = None
     """Velocity command of the C MuJoCo episode (vx, vy, yaw rate); None: 0.5 m/s forward for a
-    walking target, zero for one that holds its posture (`mujoco_rollout.default_command`)."""
+    walking target, zero for one that holds its posture (`go1_stl.targets.default_command`)."""
 
     def __post_init__(self) -> None:
         # The upper bound of fps (the control rate) is checked in `play`: robot constants import mujoco.

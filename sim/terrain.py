@@ -140,6 +140,12 @@ def quat_from_euler_xyz(roll: torch.Tensor, pitch: torch.Tensor, yaw: torch.Tens
     )
 
 
+def quat_yaw(q: torch.Tensor) -> torch.Tensor:
+    """Heading (rad) of R(q) about the ground frame's z axis (the yaw of `quat_from_euler_xyz`)."""
+    w, x, y, z = q.unbind(-1)
+    return torch.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
 def body_z_row(q: torch.Tensor) -> torch.Tensor:
     """Third row of R(q): world z of each body axis, so z(p) = z_base + row . p_body."""
     w, x, y, z = q.unbind(-1)
