@@ -40,6 +40,9 @@ class EvalCfg:
     walking target, zero for one that holds its posture (`go1_stl.targets.default_command`)."""
     plot_worlds: int = 4
     seed: int = 0
+    mirror: bool = False
+    """Run the policy's left/right mirror image in the batched env (`go1_stl.train.symmetry`): a fall
+    bias to one side that moves to the other is the policy's, one that stays is the simulator's."""
 
 
 def evaluate(policy_path: Path, out_dir: Path, cfg: EvalCfg) -> dict[str, Any]:
@@ -82,6 +85,13 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
     }
     env = Go1Env(apply_overrides(Go1EnvCfg(), overrides), verbose=False)
     policy = torch.jit.load(str(sidecar.path.parent / sidecar.data["torchscript"]), map_location=env.device).eval()
+    act = policy
+    if cfg.mirror:
+        from go1_stl.train.symmetry import mirror_actions, mirror_policy_obs
+
+        def act(obs: torch.Tensor) -> torch.Tensor:
+            return mirror_actions(policy(mirror_policy_obs(obs)))
+
     n = env.num_envs
     active = torch.ones(n, dtype=torch.bool, device=env.device)
     fell = torch.zeros(n, dtype=torch.bool, device=env.device)
@@ -93,7 +103,7 @@ def evaluate_batched(sidecar: PolicySidecar, cfg: EvalCfg) -> tuple[dict[str, fl
     obs = env.get_observations()
     with torch.no_grad():
         for _ in range(env.max_episode_length):
-            obs, _, dones, _ = env.step(policy(obs["policy"]))
+            obs, _, dones, _ = env.step(act(obs["policy"]))
             pitch_deg, roll_deg = pitch_roll_deg(env)
             a = active.float()
             sums += torch.stack([

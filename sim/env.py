@@ -108,7 +108,15 @@ BATCHED_MODEL_FIELDS: tuple[str, ...] = (
 )
 """Model fields given a leading nworld dimension (per-world values)."""
 
-CRITIC_OBS_DIM = obs_layout.POLICY_OBS_DIM + 3 + 1 + 4 + NUM_PARAMS + 1
+CRITIC_PRIVILEGED_TERMS: tuple[tuple[str, int], ...] = (
+    ("base_lin_vel_b", 3),
+    ("base_height_m", 1),
+    ("foot_contact", 4),
+    ("randomization_params", NUM_PARAMS),
+    ("slope_rad", 1),
+)
+"""(name, size) of the critic's terms after the noise-free policy terms, in order (`_compute_obs`)."""
+CRITIC_OBS_DIM = obs_layout.POLICY_OBS_DIM + sum(size for _, size in CRITIC_PRIVILEGED_TERMS)
 SETTLE_S = 1.0
 
 

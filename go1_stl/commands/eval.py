@@ -16,7 +16,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device", default=None, help="cpu or cuda:N (default: cuda:0 when available)")
     parser.add_argument("--randomize", action="store_true", help="training's domain randomisation and noise")
     parser.add_argument("--mujoco", action="store_true", help="also one episode in C MuJoCo on the real ramp scene")
-    parser.add_argument("--out", default=None, help="output folder (default: next to the policy, eval/)")
+    parser.add_argument("--mirror", action="store_true",
+                        help="evaluate the policy's left/right mirror image in the batched env: a fall bias to one "
+                             "side that moves to the other is the policy's, one that stays is the simulator's")
+    parser.add_argument("--out", default=None, help="output folder (default: next to the policy, eval/ or eval-mirror/)")
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -46,9 +49,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--episodes must be >= 1 and --episode-length-s > 0")
     device = args.device or ("cuda:0" if torch.cuda.is_available() else "cpu")
     policy_dir = resolve_policy(Path(args.policy))
-    out = Path(args.out) if args.out else policy_dir.parent / "eval"
+    out = Path(args.out) if args.out else policy_dir.parent / ("eval-mirror" if args.mirror else "eval")
     cfg = EvalCfg(episodes=args.episodes, episode_length_s=args.episode_length_s, device=device,
-                  randomize=args.randomize, mujoco=args.mujoco, seed=args.seed)
+                  randomize=args.randomize, mujoco=args.mujoco, seed=args.seed, mirror=args.mirror)
     result = evaluate(policy_dir, out, cfg)
     rows = [("batched env", result["batched_env"])] + ([("C MuJoCo ramp", result["c_mujoco"])] if "c_mujoco" in result else [])
     print(f"{'':16s} {'E (cm)':>8s} {'dh (cm)':>8s} {'pitch':>7s} {'roll':>7s} {'v err':>7s} {'falls':>6s}")

@@ -23,6 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--walk", action=argparse.BooleanOptionalAction, default=None,
                         help="sample velocity commands (walking) or hold the posture with zero commands "
                              "(default: the target's; height20 walks, slope30 holds)")
+    parser.add_argument("--symmetry", action=argparse.BooleanOptionalAction, default=None,
+                        help="train on every PPO mini-batch and its left/right mirror image (default: off)")
     parser.add_argument("--mode", default="stl", help=f"{', '.join(MODES)} (default: stl = teacher + self-learning)")
     parser.add_argument("--preset", default="auto",
                         help=f"{', '.join(PRESETS)}; auto = gpu with CUDA, else a small CPU run of a few minutes")
@@ -57,7 +59,7 @@ def overrides_from(args: argparse.Namespace) -> dict:
         out[key.strip()] = value.strip()
     flags = {
         "target": args.target, "height_m": args.height_m, "pitch_deg": args.pitch_deg, "slope_deg": args.slope_deg,
-        "walk": args.walk, "mode": args.mode, "preset": args.preset, "seed": args.seed, "device": args.device, "num_envs": args.num_envs,
+        "walk": args.walk, "symmetry": args.symmetry, "mode": args.mode, "preset": args.preset, "seed": args.seed, "device": args.device, "num_envs": args.num_envs,
         "iterations": args.iterations, "feedback.budget": args.feedback, "run_name": args.run_name,
         "log_root": args.log_root,
     }

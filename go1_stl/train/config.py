@@ -128,6 +128,9 @@ class TrainCfg:
     slope_deg: float | None = None
     walk: bool | None = None
     """Velocity commands sampled (True) or zero (False); None = the target's (height20 walks, slope30 holds)."""
+    symmetry: bool = False
+    """Left/right mirror data augmentation in PPO: every mini-batch also trains on its mirror image
+    (go1_stl.train.symmetry), so the policy treats both sides of a slope alike."""
     mode: str = "stl"
     preset: str = "auto"
     """auto: gpu when CUDA is available, else cpu. cpu: a small run that finishes in minutes.
@@ -274,6 +277,8 @@ def validate(cfg: TrainCfg) -> None:
         raise TrainConfigError(f"seed = {cfg.seed}: accepted values are integers >= 0")
     if cfg.walk is not None and not isinstance(cfg.walk, bool):
         raise TrainConfigError(f"walk = {cfg.walk!r}: accepted values are true and false")
+    if not isinstance(cfg.symmetry, bool):
+        raise TrainConfigError(f"symmetry = {cfg.symmetry!r}: accepted values are true and false")
     fb = cfg.feedback
     if fb.budget < 0:
         raise TrainConfigError(f"feedback.budget = {fb.budget}: accepted values are integers >= 0")
@@ -291,7 +296,7 @@ def validate(cfg: TrainCfg) -> None:
                 raise TrainConfigError(f"unknown reward term '{name}' in reward.{group}: valid names are {', '.join(TERM_NAMES)}")
 
 
-FIELDS_ADDED_SINCE_V1: dict[str, Any] = {"walk": True}
+FIELDS_ADDED_SINCE_V1: dict[str, Any] = {"walk": True, "symmetry": False}
 """Fields newer than some version-1 configs, with the value the runs that wrote those configs had."""
 
 

@@ -34,6 +34,7 @@ from go1_stl.train import task
 from go1_stl.train.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from go1_stl.train.config import TrainCfg, from_dict, to_dict
 from go1_stl.train.distributed import DistributedSTLPbRL, World, global_stl_metrics, rank_seed
+from go1_stl.train.symmetry import rsl_symmetry_cfg
 from robots.go1 import constants as robot
 
 RM_MODES = ("stl", "pbrl", "sl")
@@ -47,7 +48,8 @@ def rsl_train_cfg(cfg: TrainCfg, multi_gpu: dict[str, int] | None = None) -> dic
     return {
         "num_steps_per_env": cfg.steps_per_env,
         "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
-        "algorithm": {"class_name": "PPO", **dataclasses.asdict(cfg.ppo)},
+        "algorithm": {"class_name": "PPO", **dataclasses.asdict(cfg.ppo),
+                      "symmetry_cfg": rsl_symmetry_cfg() if cfg.symmetry else None},
         "actor": {
             "class_name": "MLPModel",
             "hidden_dims": list(cfg.policy.actor_hidden_dims),
@@ -326,6 +328,8 @@ class Trainer:
             "max_slope_deg": float(self.env.max_slope_deg.mean()),
             "action_std": float(self.alg.get_policy().output_std.detach().mean()),
         })
+        if "symmetry" in losses:  # rsl-rl's mirror loss: how far the policy is from its own mirror image
+            row["policy_mirror_mse"] = float(losses["symmetry"])
         if self.stl is not None:
             metrics = global_stl_metrics(stl_metrics or self.stl.metrics(), self.world)
             row.update({f"stl/{k}": float(v) for k, v in metrics.items()})

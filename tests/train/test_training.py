@@ -87,6 +87,13 @@ def test_cli_train_export_eval(tmp_path):
         for key in ("corner_error_cm", "height_error_cm", "pitch_error_deg", "lin_vel_error_m_s"):
             assert np.isfinite(result[section][key])
     assert (run_dir / "eval" / "posture.png").stat().st_size > 10_000
+    mirrored = subprocess.run(
+        [sys.executable, "-m", "go1_stl", "eval", str(run_dir), "--episodes", "2", "--episode-length-s", "0.5",
+         "--device", "cpu", "--mirror"], capture_output=True, text=True, timeout=600,
+    )
+    assert mirrored.returncode == 0, mirrored.stderr[-2000:]
+    result = json.loads((run_dir / "eval-mirror" / "eval.json").read_text())
+    assert result["config"]["mirror"] is True and np.isfinite(result["batched_env"]["corner_error_cm"])
 
 
 class TestBadInput:
