@@ -55,6 +55,8 @@ def main() -> int:
     parser.add_argument("--out", default="benchmarks/results")
     parser.add_argument("--eval-episodes", type=int, default=64)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--label", default="", help="a variant's name in the run folder and result file, "
+                                                     "e.g. symmetry: train-<target>-<mode>-symmetry-seed<k>-<card>.json")
     parser.add_argument("--final", action="store_true",
                         help="export and evaluate even if the run is unfinished (the last call of a series)")
     parser.add_argument("--runs-sharing-gpu", type=int, default=1,
@@ -62,7 +64,8 @@ def main() -> int:
                              "throughput are then per process, not a solo run's)")
     args = parser.parse_args()
 
-    run_dir = Path(args.runs_dir) / f"{args.target}-{args.mode}-seed{args.seed}"
+    variant = f"{args.mode}-{args.label}" if args.label else args.mode
+    run_dir = Path(args.runs_dir) / f"{args.target}-{variant}-seed{args.seed}"
     if any(run_dir.glob("model_*.pt")):
         cfg, state, run_dir = resume_config(run_dir, {"iterations": args.iterations})
     else:
@@ -82,6 +85,8 @@ def main() -> int:
         "status": status,
         "target": trainer.target.as_dict(),
         "mode": cfg.mode,
+        "label": args.label,
+        "symmetry": cfg.symmetry,
         "seed": cfg.seed,
         "num_envs": cfg.num_envs,
         "iterations": clock.iteration,
@@ -105,7 +110,7 @@ def main() -> int:
         result["final"] = {k: m[k] for k in ("corner_error_cm", "height_error_cm", "pitch_error_deg", "fall_rate")}
         result["final"].update({k: m[k] for k in ("roll_error_deg", "lin_vel_error_m_s")})
         result["export"] = str(export)
-    write_result(args.out, f"train-{args.target}-{cfg.mode}-seed{cfg.seed}-{card_name()}.json", result)
+    write_result(args.out, f"train-{args.target}-{variant}-seed{cfg.seed}-{card_name()}.json", result)
     return 0
 
 

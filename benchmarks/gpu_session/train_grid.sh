@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Issue 5's training runs, all at once on the one GPU, for $1 seconds of training each; repeat to
-# resume. RUNS / ITERATIONS override the grid (target:mode:seed ...); TRAIN_ARGS go to every run.
+# resume. RUNS / ITERATIONS override the grid (target:mode:seed[:symmetry] ...; a 4th field "symmetry"
+# trains that run with --symmetry, named train-<target>-<mode>-symmetry-seed<k>); TRAIN_ARGS go to every run.
 # BENCH_ALGOS (e.g. "pebble,stl-pebble,mrn,stl-mrn") also advances stl_bench runs on BENCH_TASKS
 # (default metaworld:window-open, 3 seeds each) for the same time, niced, on the same GPU.
 set -uo pipefail
@@ -14,10 +15,12 @@ mkdir -p logs/results
 trap 'tar czf "$OUT/train.tgz" --exclude="model_*.pt" --exclude="*.npz" --exclude="checkpoint*" --exclude="events.out*" logs/results logs/stl_bench_protocol 2>/dev/null' EXIT
 pids=()
 for run in $RUNS; do
-  IFS=: read -r target mode seed <<< "$run"
-  python3 benchmarks/train_results.py --target "$target" --mode "$mode" --seed "$seed" \
+  IFS=: read -r target mode seed variant <<< "$run"
+  extra=()
+  [ "$variant" = "symmetry" ] && extra=(--label symmetry --set symmetry=true)
+  python3 benchmarks/train_results.py --target "$target" --mode "$mode" --seed "$seed" "${extra[@]}" \
     --iterations "$ITERATIONS" --budget-s "$budget_s" --runs-dir logs/results --out logs/results/json \
-    --runs-sharing-gpu "$n" $final ${TRAIN_ARGS:-} > "logs/results/$target-$mode-seed$seed.log" 2>&1 &
+    --runs-sharing-gpu "$n" $final ${TRAIN_ARGS:-} > "logs/results/$target-$mode${variant:+-$variant}-seed$seed.log" 2>&1 &
   pids+=($!)
 done
 bench=""
