@@ -65,8 +65,7 @@ class LegsDownStance:
 
     `stance_pose` is tabulated once on a (slope, yaw) grid and interpolated bilinearly at reset, so a
     reset stays a few batched tensor ops (graph-capturable, no host sync). Absolute angles, not
-    offsets to the settled pose: the settled pose's small left/right asymmetry, carried onto a
-    sideways slope, tips the robot over at some headings."""
+    offsets to the settled flat-ground pose."""
 
     SLOPE_STEP_DEG = 1.0
     YAW_STEP_DEG = 5.0

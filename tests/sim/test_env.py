@@ -50,6 +50,18 @@ def zeros(env: Go1Env) -> torch.Tensor:
 
 
 class TestStanding:
+    def test_the_flat_reset_pose_is_its_own_mirror_image_whatever_the_solver_iterations(self):
+        poses = []
+        for iterations in (4, 10):
+            env = quiet_env(1, **{"sim.iterations": iterations, "sim.ls_iterations": 2 * iterations})
+            poses.append(env.qpos[0, 7:].clone())
+            assert env.projected_gravity[0, 1].abs() < 0.005, "no roll"
+        torch.testing.assert_close(poses[0], poses[1], atol=0.0, rtol=0.0)
+        legs = poses[0].view(4, 3)
+        mirrored = legs[[1, 0, 3, 2]] * torch.tensor([-1.0, 1.0, 1.0])  # right <-> left, hips negated
+        # The trunk's centre of mass, 2 mm to the left, is the model's one asymmetry.
+        torch.testing.assert_close(mirrored, legs, atol=0.005, rtol=0.0)
+
     def test_zero_actions_stand_for_2_s_on_flat_ground(self):
         env = quiet_env(3, 0.0, **{"randomization.friction.mode": "startup", "randomization.friction.range": (1.0, 1.0)})
         for _ in range(100):
