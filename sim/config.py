@@ -62,7 +62,7 @@ class InitCfg:
     pose: str = "settled"
     """'home': the home keyframe (feet just touching, joints at the default pose); 'settled': the home
     pose after 1 s of standing on flat ground under the default PD (joints sagged ~0.05 rad, trunk ~3 cm
-    lower), so a reset does not start with a drop."""
+    lower; C MuJoCo, converged solver), so a reset does not start with a drop."""
     yaw_range_rad: tuple[float, float] = (-math.pi, math.pi)
     """Heading of the robot relative to the slope's uphill direction (+x)."""
     roll_pitch_noise_rad: float = 0.05
