@@ -56,7 +56,7 @@ def main() -> int:
     parser.add_argument("--eval-episodes", type=int, default=64)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--label", default="", help="a variant's name in the run folder and result file, "
-                                                     "e.g. symmetry: train-<target>-<mode>-symmetry-seed<k>-<card>.json")
+                                                     "e.g. no-symmetry: train-<target>-<mode>-no-symmetry-seed<k>-<card>.json")
     parser.add_argument("--final", action="store_true",
                         help="export and evaluate even if the run is unfinished (the last call of a series)")
     parser.add_argument("--runs-sharing-gpu", type=int, default=1,

@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # Issue 5's training runs, all at once on the one GPU, for $1 seconds of training each; repeat to
-# resume. RUNS / ITERATIONS override the grid (target:mode:seed[:symmetry] ...; a 4th field "symmetry"
-# trains that run with --symmetry, named train-<target>-<mode>-symmetry-seed<k>); TRAIN_ARGS go to every run.
+# resume. RUNS / ITERATIONS override the grid (target:mode:seed[:no-symmetry] ...; a 4th field "no-symmetry"
+# trains that run without mirror augmentation, named train-<target>-<mode>-no-symmetry-seed<k>); TRAIN_ARGS go
+# to every run.
 # BENCH_ALGOS (e.g. "pebble,stl-pebble,mrn,stl-mrn") also advances stl_bench runs on BENCH_TASKS
 # (default metaworld:window-open, 3 seeds each) for the same time, niced, on the same GPU.
 set -uo pipefail
 budget_s="$1"; final="${2:-}"
 source .dsite/env.sh
 export OMP_NUM_THREADS=1 GO1_STL_COMMIT="${GO1_STL_COMMIT:-unknown}"
-RUNS="${RUNS:-slope30:stl:0 slope30:stl:1 slope30:stl:2 slope30:pbrl:0 slope30:pbrl:1 slope30:pbrl:2 slope30:oracle:0 height20:stl:0 height20:pbrl:0 height20:oracle:0}"
+RUNS="${RUNS:-slope30:stl:0 slope30:stl:1 slope30:stl:2 slope30:pbrl:0 slope30:pbrl:1 slope30:pbrl:2 slope30:oracle:0 slope30:oracle:0:no-symmetry height20:stl:0 height20:pbrl:0 height20:oracle:0}"
 ITERATIONS="${ITERATIONS:-150}"
 n=$(echo $RUNS | wc -w)
 mkdir -p logs/results
@@ -17,7 +18,7 @@ pids=()
 for run in $RUNS; do
   IFS=: read -r target mode seed variant <<< "$run"
   extra=()
-  [ "$variant" = "symmetry" ] && extra=(--label symmetry --set symmetry=true)
+  [ "$variant" = "no-symmetry" ] && extra=(--label no-symmetry --set symmetry=false)
   python3 benchmarks/train_results.py --target "$target" --mode "$mode" --seed "$seed" "${extra[@]}" \
     --iterations "$ITERATIONS" --budget-s "$budget_s" --runs-dir logs/results --out logs/results/json \
     --runs-sharing-gpu "$n" $final ${TRAIN_ARGS:-} > "logs/results/$target-$mode${variant:+-$variant}-seed$seed.log" 2>&1 &

@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="sample velocity commands (walking) or hold the posture with zero commands "
                              "(default: the target's; height20 walks, slope30 holds)")
     parser.add_argument("--symmetry", action=argparse.BooleanOptionalAction, default=None,
-                        help="train on every PPO mini-batch and its left/right mirror image (default: off)")
+                        help="train on every PPO mini-batch and its left/right mirror image (default: on)")
     parser.add_argument("--mode", default="stl", help=f"{', '.join(MODES)} (default: stl = teacher + self-learning)")
     parser.add_argument("--preset", default="auto",
                         help=f"{', '.join(PRESETS)}; auto = gpu with CUDA, else a small CPU run of a few minutes")

@@ -128,9 +128,9 @@ class TrainCfg:
     slope_deg: float | None = None
     walk: bool | None = None
     """Velocity commands sampled (True) or zero (False); None = the target's (height20 walks, slope30 holds)."""
-    symmetry: bool = False
+    symmetry: bool = True
     """Left/right mirror data augmentation in PPO: every mini-batch also trains on its mirror image
-    (go1_stl.train.symmetry), so the policy treats both sides of a slope alike."""
+    (go1_stl.train.symmetry), so the policy treats both sides of a slope alike (docs/training.md)."""
     mode: str = "stl"
     preset: str = "auto"
     """auto: gpu when CUDA is available, else cpu. cpu: a small run that finishes in minutes.
