@@ -269,7 +269,9 @@ def run_bridge(config: BridgeConfig, log=print) -> BridgeStats:
     keys = Keys(config.robot_id)
     scheduling = request_realtime(config.rt_priority)
     session = open_session(listen=[config.port])
-    signal.signal(signal.SIGTERM, _raise_interrupt)
+    # SIGINT too: a process started in the background by a non-interactive shell (or nohup) inherits
+    # SIGINT ignored, and Python then never raises KeyboardInterrupt for it.
+    previous = {s: signal.signal(s, _raise_interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     stats = BridgeStats(randomisation=bridge.randomisation)
     try:
         state_out = Sender(session, keys.state, block=False)
@@ -285,6 +287,8 @@ def run_bridge(config: BridgeConfig, log=print) -> BridgeStats:
         pass
     finally:
         session.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     log(
         f"bridge: {stats.steps} steps in {stats.wall_s:.2f} s, real-time factor {stats.real_time_factor:.3f}, "
         f"{stats.overruns} overruns, {stats.commands} commands ({stats.rejected_commands} rejected), "

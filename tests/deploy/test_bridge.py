@@ -3,19 +3,24 @@ real process over Zenoh damping when no command comes."""
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import signal
+import subprocess
 import time
 
 import mujoco
 import numpy as np
 import pytest
 
+from deploy.dry_run import GO1_STL_CLI
 from deploy.messages import CommandFlag, CommandMode, JointCommand, RobotState, StateFlag
 from deploy.transport import Receiver, Sender, open_session
 from robots.go1 import constants as robot
 from robots.go1.kinematics import stance_pose
 from sim.bridge import PHYSICS_DT_S, BridgeConfig, BridgeError, SimBridge
-from tests.deploy.conftest import start_cli, stop, wait_for_line
+from tests.deploy.conftest import REPO_ROOT, start_cli, stop, wait_for_line
 
 LIMIT = np.array(robot.TORQUE_LIMIT_NM)
 
@@ -112,6 +117,25 @@ def test_ramp_start_has_the_legs_straight_down():
         np.testing.assert_allclose(foot_w[:2], bridge.data.xanchor[bridge.model.joint(f"{leg}_thigh_joint").id][:2], atol=1e-9)
         assert normal @ foot_w == pytest.approx(robot.FOOT_RADIUS_M, abs=1e-9)
     np.testing.assert_array_equal(SimBridge(BridgeConfig()).robot_state().q_rad, robot.DEFAULT_JOINT_POS_RAD)
+
+
+def test_bridge_stops_on_sigint_even_when_started_with_sigint_ignored(port, tmp_path):
+    """A non-interactive shell's background job (or nohup) inherits SIGINT ignored; the bridge must
+    still stop on it, and write its statistics, rather than run out its --duration."""
+    out, stats = tmp_path / "bridge.out", tmp_path / "stats.json"
+    with open(out, "w") as output:
+        proc = subprocess.Popen(
+            [*GO1_STL_CLI, "bridge", "--port", str(port), "--duration", "60", "--stats-json", str(stats)],
+            cwd=REPO_ROOT, stdout=output, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+        )  # fmt: skip
+    try:
+        wait_for_line(proc, out, "bridge: serving")
+        os.kill(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        stop(proc, signal.SIGKILL)
+    assert json.loads(stats.read_text())["wall_s"] < 30.0
 
 
 def test_bridge_process_damps_without_a_command(port, tmp_path):
