@@ -160,7 +160,7 @@ PRESET_VALUES: dict[str, dict[str, Any]] = {
         "feedback.queries_per_round": 25, "feedback.round_interval_iterations": 2, "feedback.budget": 200,
         "feedback.sl_min_success_segments": 32, "feedback.rm_hidden_dims": (128, 128),
         "policy.actor_hidden_dims": (128, 64), "policy.critic_hidden_dims": (128, 64),
-        # The env's own 10 / 20 solver iterations: at 4 / 8 (17 % faster here) MJWarp's contacts do not
+        # The env's own 10 / 20 solver iterations: at 4 / 8 (faster) MJWarp's contacts do not
         # converge, and a world and its mirror image drift apart within 2 steps (docs/sim.md).
         "env": {"episode_length_s": 5.0},
     },

@@ -100,18 +100,19 @@ def _critic_terms() -> list[tuple[str, int]]:
     return _policy_terms() + list(CRITIC_PRIVILEGED_TERMS)
 
 
+_MAP_BUILDERS = {
+    "policy": lambda: _layout_map(_policy_terms(), POLICY_TERM_RULES),
+    "critic": lambda: _layout_map(_critic_terms(), CRITIC_TERM_RULES | POLICY_TERM_RULES),
+    "actions": lambda: (torch.tensor(JOINTS[0]), torch.tensor(JOINTS[1])),
+}
 _MAPS: dict[tuple[str, torch.device], tuple[torch.Tensor, torch.Tensor]] = {}
+"""(index, sign) of each map on each device it was used on: built once, not per mini-batch."""
 
 
 def _mirror(kind: str, x: torch.Tensor) -> torch.Tensor:
     key = (kind, x.device)
     if key not in _MAPS:
-        if kind == "policy":
-            index, sign = _layout_map(_policy_terms(), POLICY_TERM_RULES)
-        elif kind == "critic":
-            index, sign = _layout_map(_critic_terms(), CRITIC_TERM_RULES | POLICY_TERM_RULES)
-        else:
-            index, sign = torch.tensor(JOINTS[0]), torch.tensor(JOINTS[1])
+        index, sign = _MAP_BUILDERS[kind]()
         _MAPS[key] = (index.to(x.device), sign.to(x.device, x.dtype))
     index, sign = _MAPS[key]
     return x[..., index] * sign

@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from go1_stl import observation as obs_layout
+from go1_stl.train.symmetry import mirror_actions
 from robots.go1 import constants as c
 from robots.go1 import load_scene
 from robots.go1.scenes import ground_quat
@@ -57,10 +58,8 @@ class TestStanding:
             poses.append(env.qpos[0, 7:].clone())
             assert env.projected_gravity[0, 1].abs() < 0.005, "no roll"
         torch.testing.assert_close(poses[0], poses[1], atol=0.0, rtol=0.0)
-        legs = poses[0].view(4, 3)
-        mirrored = legs[[1, 0, 3, 2]] * torch.tensor([-1.0, 1.0, 1.0])  # right <-> left, hips negated
         # The trunk's centre of mass, 2 mm to the left, is the model's one asymmetry.
-        torch.testing.assert_close(mirrored, legs, atol=0.005, rtol=0.0)
+        torch.testing.assert_close(mirror_actions(poses[0]), poses[0], atol=0.005, rtol=0.0)
 
     def test_zero_actions_stand_for_2_s_on_flat_ground(self):
         env = quiet_env(3, 0.0, **{"randomization.friction.mode": "startup", "randomization.friction.range": (1.0, 1.0)})
