@@ -71,6 +71,8 @@ class FinishedTrajectories:
     """Σ_t f(s_t, a_t) over the whole trajectory."""
     length: torch.Tensor
     """Steps in the whole trajectory."""
+    failed: torch.Tensor
+    """bool: the trajectory ended in a failure (a fall), not a time-out."""
 
     def __len__(self) -> int:
         return self.end_time.shape[0]
@@ -90,6 +92,8 @@ class TrajectoryRing:
         self.fitness = torch.zeros(shape, device=device)
         self.episode_id = torch.full(shape, -1, dtype=torch.int64, device=device)
         self.done = torch.zeros(shape, dtype=torch.bool, device=device)
+        self.failed = torch.zeros(shape, dtype=torch.bool, device=device)
+        """Set where done is and the trajectory ended in failure (record's `failed`)."""
         self.end_fitness_sum = torch.zeros(shape, device=device)
         """Running Σf at each step; read where done is set."""
         self.end_length = torch.zeros(shape, dtype=torch.int64, device=device)
@@ -109,14 +113,23 @@ class TrajectoryRing:
         return min(self.total_steps - self.first_step, self.steps_per_env)
 
     def record(
-        self, rm_input: torch.Tensor, teacher_reward: torch.Tensor, fitness: torch.Tensor, done: torch.Tensor
+        self,
+        rm_input: torch.Tensor,
+        teacher_reward: torch.Tensor,
+        fitness: torch.Tensor,
+        done: torch.Tensor,
+        failed: torch.Tensor | None = None,
     ) -> None:
         """One step of all N envs: rm_input (N, D), teacher_reward (N,), fitness (N,), done (N,) (this step
-        was the trajectory's last). Shape checks only; NaN/inf is flagged on the device (see check_finite)."""
+        was the trajectory's last), optionally failed (N,) (it ended in failure; read where done is set).
+        Shape checks only; NaN/inf is flagged on the device (see check_finite)."""
         n, d = self.num_envs, self.input_dim
         if rm_input.shape != (n, d):
             raise ValueError(f"rm_input shape {tuple(rm_input.shape)} must be (num_envs={n}, input_dim={d})")
-        for name, value in (("teacher_reward", teacher_reward), ("fitness", fitness), ("done", done)):
+        checked = [("teacher_reward", teacher_reward), ("fitness", fitness), ("done", done)]
+        if failed is not None:
+            checked.append(("failed", failed))
+        for name, value in checked:
             if value.shape != (n,):
                 raise ValueError(f"{name} shape {tuple(value.shape)} must be (num_envs={n},)")
             if value.device != self.device:
@@ -130,6 +143,10 @@ class TrajectoryRing:
         self.fitness[row] = fitness
         self.episode_id[row] = self.episode_counter
         self.done[row] = done
+        if failed is None:
+            self.failed[row] = False
+        else:
+            torch.logical_and(done, failed if failed.dtype == torch.bool else failed != 0, out=self.failed[row])
         self.nonfinite |= torch.stack(
             [~torch.isfinite(rm_input).all(), ~torch.isfinite(teacher_reward).all(), ~torch.isfinite(fitness).all()]
         )
@@ -213,6 +230,7 @@ class TrajectoryRing:
             env=env,
             fitness_sum=self.end_fitness_sum[end_rows, env],
             length=self.end_length[end_rows, env],
+            failed=self.failed[end_rows, env],
         )
 
     def trajectory_segments(
@@ -233,7 +251,7 @@ class TrajectoryRing:
         return self.gather(end_time, finished.env[owner], horizon), owner
 
     # -------------------------------------------------------------- checkpoint
-    _STEP_FIELDS = ("inputs", "teacher_reward", "fitness", "episode_id", "done", "end_fitness_sum", "end_length")
+    _STEP_FIELDS = ("inputs", "teacher_reward", "fitness", "episode_id", "done", "failed", "end_fitness_sum", "end_length")
     _ENV_FIELDS = ("running_fitness_sum", "running_length", "episode_counter", "nonfinite")
 
     def state_dict(self, include_steps: bool = True) -> dict:

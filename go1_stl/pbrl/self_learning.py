@@ -7,6 +7,9 @@ to the disadvantageous store B_F. δ is either
 - "quantile": the cfg.delta_quantile quantile of the F of the last cfg.fitness_history finished
   trajectories, the ones just finished included (so about the top 1 − q of recent trajectories
   count as advantageous, whatever the fitness scale).
+A trajectory recorded as failed (a fall: `record(..., failed=)`) goes to B_F whatever its F — our
+addition for tasks that can end early: a mean fitness would otherwise rank a good stance that ended
+in a fall with the ones that held.
 The SL update samples σ⁰ ~ B_S and σ¹ ~ B_F (each member its own batch) and minimises Eq. 9.
 """
 
@@ -85,6 +88,9 @@ def trajectory_fitness(fitness_sum: torch.Tensor, length: torch.Tensor, reductio
     raise ValueError(f"reduction must be one of {list(FITNESS_REDUCTIONS)}, got {reduction!r}")
 
 
+_NO_COUNTS = {"trajectories": 0, "success_trajectories": 0, "failed_trajectories": 0, "too_short_trajectories": 0}
+
+
 class SelfLearning:
     """B_S / B_F, the δ rule, and the SL update of a RewardModel."""
 
@@ -100,7 +106,7 @@ class SelfLearning:
         """The δ of the last classification."""
         self.harvested_until = 0
         """Global step index up to which finished trajectories have been classified."""
-        self.counts = {"trajectories": 0, "success_trajectories": 0, "too_short_trajectories": 0}
+        self.counts = dict(_NO_COUNTS)
 
     @property
     def ready(self) -> bool:
@@ -130,13 +136,15 @@ class SelfLearning:
         segments, owner = ring.trajectory_segments(
             finished, self.horizon, self.cfg.segments_per_trajectory, self.generator
         )
+        succeeded = (fitness >= self.delta) & ~finished.failed
         segment_fitness = fitness[owner]
-        advantageous = segment_fitness >= self.delta
+        advantageous = succeeded[owner]
         self.success.add(segments[advantageous], segment_fitness[advantageous])
         self.failure.add(segments[~advantageous], segment_fitness[~advantageous])
         usable = torch.unique(owner).numel()
         self.counts["trajectories"] += len(finished)
-        self.counts["success_trajectories"] += int((fitness >= self.delta).sum())
+        self.counts["success_trajectories"] += int(succeeded.sum())
+        self.counts["failed_trajectories"] += int(finished.failed.sum())
         self.counts["too_short_trajectories"] += len(finished) - usable
 
     def update(self, model: RewardModel, gather: Gather | None = None) -> dict[str, float]:
@@ -202,4 +210,4 @@ class SelfLearning:
         self.recent_count = int(state["recent_count"])
         self.delta = float(state["delta"])
         self.harvested_until = int(state["harvested_until"])
-        self.counts = dict(state["counts"])
+        self.counts = {**_NO_COUNTS, **state["counts"]}

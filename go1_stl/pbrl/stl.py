@@ -1,7 +1,7 @@
 """STLPbRL: the one object a training loop talks to (Go1 PPO trainer, SAC/PEBBLE benchmarks).
 
     stl = STLPbRL(STLPbRLCfg(...), input_dim=D, num_envs=N, device=device)
-    every env step:   stl.record(rm_input (N, D), teacher_reward (N,), fitness (N,), done (N,))
+    every env step:   stl.record(rm_input (N, D), teacher_reward (N,), fitness (N,), done (N,)[, failed (N,)])
                       r_hat = stl.reward(rm_input)              # (N,), for the policy's reward
                       stl.maybe_update(step_count)              # {} unless an update ran
     logging:          stl.metrics(), stl.phase
@@ -120,11 +120,17 @@ class STLPbRL:
 
     # ----------------------------------------------------------------- per step
     def record(
-        self, rm_input: torch.Tensor, teacher_reward: torch.Tensor, fitness: torch.Tensor, done: torch.Tensor
+        self,
+        rm_input: torch.Tensor,
+        teacher_reward: torch.Tensor,
+        fitness: torch.Tensor,
+        done: torch.Tensor,
+        failed: torch.Tensor | None = None,
     ) -> None:
         """One env step of all N envs: rm_input (N, D), teacher_reward (N,), fitness (N,) f(s, a), done (N,)
-        bool (this step ended the env's trajectory; it is then classified into B_S / B_F by F(τ))."""
-        self.ring.record(rm_input, teacher_reward, fitness, done)
+        bool (this step ended the env's trajectory; it is then classified into B_S / B_F by F(τ)), and
+        optionally failed (N,) bool (it ended in failure, e.g. a fall: B_F whatever F(τ))."""
+        self.ring.record(rm_input, teacher_reward, fitness, done, failed)
         if self._uses_sl and self.ring.total_steps - self.self_learning.harvested_until >= self._max_harvest_lag:
             self.self_learning.harvest(self.ring)
 

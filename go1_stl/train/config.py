@@ -103,6 +103,8 @@ class FeedbackCfg:
     rm_uses_action: bool = True
     sl_delta_quantile: float = 0.7
     """Trajectories whose mean fitness is in the top 30 % of recent ones go to B_S."""
+    sl_falls_are_failures: bool = True
+    """An episode that ended in a fall goes to B_F whatever its mean fitness (not in the paper)."""
     sl_min_success_segments: int = 256
     sl_batch_size: int = 128
     sl_gradient_steps: int = 4
@@ -298,8 +300,9 @@ def validate(cfg: TrainCfg) -> None:
                 raise TrainConfigError(f"unknown reward term '{name}' in reward.{group}: valid names are {', '.join(TERM_NAMES)}")
 
 
-FIELDS_ADDED_SINCE_V1: dict[str, Any] = {"walk": True, "symmetry": False}
-"""Fields newer than some version-1 configs, with the value the runs that wrote those configs had."""
+FIELDS_ADDED_SINCE_V1: dict[str, Any] = {"walk": True, "symmetry": False, "feedback.sl_falls_are_failures": False}
+"""Fields newer than some version-1 configs (section.field inside a section), with the value the runs
+that wrote those configs had."""
 
 
 def to_dict(cfg: TrainCfg) -> dict[str, Any]:
@@ -320,7 +323,7 @@ def from_dict(data: Mapping[str, Any]) -> TrainCfg:
         if dataclasses.is_dataclass(current):
             kwargs = {}
             for sub in dataclasses.fields(current):
-                v = value[sub.name]
+                v = value[sub.name] if sub.name in value else FIELDS_ADDED_SINCE_V1[f"{f.name}.{sub.name}"]
                 kwargs[sub.name] = tuple(v) if isinstance(getattr(current, sub.name), tuple) else v
             value = type(current)(**kwargs)
         setattr(out, f.name, value)

@@ -308,7 +308,8 @@ class Trainer:
             return None
         env = self.env
         rm_in = task.rm_input(env, self.default_joint_pos, actions if self.cfg.feedback.rm_uses_action else None)
-        self.stl.record(rm_in, task.teacher_reward(env, self.cfg), task.fitness(env), env.reset_buf)
+        failed = env.terminated if self.cfg.feedback.sl_falls_are_failures else None
+        self.stl.record(rm_in, task.teacher_reward(env, self.cfg), task.fitness(env), env.reset_buf, failed)
         return self.stl.reward(rm_in)
 
     # --------------------------------------------------------------- logging

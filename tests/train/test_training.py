@@ -49,6 +49,18 @@ def test_stl_run_spends_feedback_and_resumes(stl_run):
     assert load_checkpoint(stl_run)["iteration"] == 3
 
 
+def test_stl_records_a_fall_as_a_failed_trajectory_and_a_time_out_not(tmp_path):
+    trainer = Trainer(tiny_cfg("stl"), tmp_path, verbose=False)
+    env, ring = trainer.env, trainer.stl.ring
+    env.terminated.zero_(), env.time_outs.zero_()
+    env.terminated[0], env.time_outs[1] = True, True
+    torch.logical_or(env.terminated, env.time_outs, out=env.reset_buf)
+    trainer._style_reward(torch.zeros(env.num_envs, env.num_actions))
+    row = (ring.total_steps - 1) % ring.steps_per_env
+    assert ring.done[row, :2].tolist() == [True, True]
+    assert ring.failed[row].tolist() == [True] + [False] * (env.num_envs - 1)
+
+
 def test_onnx_export_matches_torch_actor(stl_run):
     import onnxruntime as ort
 

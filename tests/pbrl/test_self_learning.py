@@ -1,0 +1,49 @@
+"""B_S / B_F classification: by trajectory fitness against δ, and a trajectory recorded as failed goes
+to B_F whatever its fitness."""
+
+from __future__ import annotations
+
+import torch
+
+from go1_stl.pbrl import SelfLearning, SelfLearningCfg, TrajectoryRing
+
+HORIZON, LENGTH = 4, 10
+
+
+def _classify(failed_env: int | None) -> SelfLearning:
+    """Two envs with the same fitness (1 per step) and 10-step trajectories; env `failed_env` ends each
+    of its trajectories in failure (and claims failure mid-trajectory too, which must not count)."""
+    ring = TrajectoryRing(num_envs=2, input_dim=1, steps_per_env=40, device=torch.device("cpu"))
+    for t in range(3 * LENGTH):
+        done = torch.full((2,), (t + 1) % LENGTH == 0)
+        failed = None if failed_env is None else torch.arange(2) == failed_env
+        ring.record(torch.arange(2.0).unsqueeze(1), torch.zeros(2), torch.ones(2), done, failed)
+    cfg = SelfLearningCfg(delta_mode="fixed", delta=0.5, fitness_reduction="mean", segments_per_trajectory=2,
+                          min_success_segments=1)  # fmt: skip
+    learner = SelfLearning(cfg, HORIZON, input_dim=1, device=torch.device("cpu"))
+    learner.harvest(ring)
+    return learner
+
+
+def _envs(store) -> set[int]:
+    return set(store.inputs[: len(store), :, 0].flatten().long().tolist())
+
+
+def test_fitness_above_delta_is_advantageous():
+    learner = _classify(failed_env=None)
+    assert _envs(learner.success) == {0, 1} and len(learner.failure) == 0
+    assert learner.counts["success_trajectories"] == 6 and learner.counts["failed_trajectories"] == 0
+
+
+def test_a_failed_trajectory_is_disadvantageous_whatever_its_fitness():
+    learner = _classify(failed_env=0)
+    assert _envs(learner.success) == {1} and _envs(learner.failure) == {0}
+    assert learner.counts["success_trajectories"] == 3 and learner.counts["failed_trajectories"] == 3
+
+
+def test_old_state_without_the_failed_count_loads():
+    learner = _classify(failed_env=None)
+    state = learner.state_dict()
+    del state["counts"]["failed_trajectories"]
+    learner.load_state_dict(state)
+    assert learner.stats()["sl_failed_trajectories"] == 0.0
