@@ -87,6 +87,7 @@ def main() -> int:
         "mode": cfg.mode,
         "label": args.label,
         "symmetry": cfg.symmetry,
+        "sl_falls_are_failures": cfg.feedback.sl_falls_are_failures,
         "seed": cfg.seed,
         "num_envs": cfg.num_envs,
         "iterations": clock.iteration,

@@ -35,20 +35,20 @@ def reached(values: list[float | None], unit_scale: float, fmt: str) -> str:
 def table(results: list[dict]) -> str:
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in results:
-        # Results written before the symmetry option trained without it.
-        groups[(r["card"], r["target"]["name"], r["mode"], r.get("symmetry", False))].append(r)
+        # Results written before these options trained without them.
+        groups[(r["card"], r["target"]["name"], r["mode"], r.get("symmetry", False), r.get("sl_falls_are_failures", False))].append(r)
     lines = [
-        "| card | target | mode | symmetry | seeds | iterations | env steps | E (cm) | height err (cm) | pitch err (deg) "
+        "| card | target | mode | symmetry | falls → B_F | seeds | iterations | env steps | E (cm) | height err (cm) | pitch err (deg) "
         "| fall rate | steps to E < 2 cm (M) | train steps/s per run (runs sharing the GPU) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     order = {"stl": 0, "pbrl": 1, "sl": 2, "oracle": 3}
-    for (card, target, mode, symmetric), runs in sorted(
-            groups.items(), key=lambda kv: (kv[0][0], kv[0][1], order.get(kv[0][2], 9), not kv[0][3])):
+    for (card, target, mode, symmetric, falls_fail), runs in sorted(
+            groups.items(), key=lambda kv: (kv[0][0], kv[0][1], order.get(kv[0][2], 9), not kv[0][3], kv[0][4])):
         runs.sort(key=lambda r: r["seed"])
         final = [r.get("final") or {} for r in runs]
         lines.append(
-            f"| {card} | {target} | {mode} | {'on' if symmetric else 'off'} | {','.join(str(r['seed']) for r in runs)} "
+            f"| {card} | {target} | {mode} | {'on' if symmetric else 'off'} | {'on' if falls_fail else 'off'} | {','.join(str(r['seed']) for r in runs)} "
             f"| {'/'.join(sorted({str(r['iterations']) for r in runs}))} "
             f"| {statistics.mean(r['env_steps'] for r in runs) / 1e6:.1f} M "
             f"| {mean_std([f.get('corner_error_cm') for f in final])} "

@@ -103,8 +103,9 @@ class FeedbackCfg:
     rm_uses_action: bool = True
     sl_delta_quantile: float = 0.7
     """Trajectories whose mean fitness is in the top 30 % of recent ones go to B_S."""
-    sl_falls_are_failures: bool = True
-    """An episode that ended in a fall goes to B_F whatever its mean fitness (not in the paper)."""
+    sl_falls_are_failures: bool = False
+    """An episode that ended in a fall goes to B_F whatever its mean fitness (not in the paper; off:
+    at CPU scale it made slope30 fall more, BENCHMARKS.md)."""
     sl_min_success_segments: int = 256
     sl_batch_size: int = 128
     sl_gradient_steps: int = 4

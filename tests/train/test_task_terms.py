@@ -109,11 +109,13 @@ def test_slope_targets_train_and_evaluate_on_feet_that_can_grip_the_slope(cfg):
     assert task.env_overrides(user, resolve_target("slope30"))["randomization.friction.range"] == (0.2, 0.3), "the user's word is last"
 
 
-def test_falls_are_sl_failures_by_default_and_not_for_older_run_configs():
+def test_falls_as_sl_failures_from_the_command_line_and_not_for_older_run_configs():
     from go1_stl.train.config import from_dict, to_dict
 
-    assert TrainCfg().feedback.sl_falls_are_failures is True
-    assert resolve_config(TrainCfg(), {"feedback.sl_falls_are_failures": "false"}, cuda_available=False).feedback.sl_falls_are_failures is False
+    assert TrainCfg().feedback.sl_falls_are_failures is False
+    assert resolve_config(TrainCfg(), {"feedback.sl_falls_are_failures": "true"}, cuda_available=False).feedback.sl_falls_are_failures is True
     older = to_dict(TrainCfg())
+    older["feedback"]["sl_falls_are_failures"] = True
+    assert from_dict(older).feedback.sl_falls_are_failures is True
     del older["feedback"]["sl_falls_are_failures"]
     assert from_dict(older).feedback.sl_falls_are_failures is False, "runs from before the setting classified falls by fitness"

@@ -50,7 +50,7 @@ def test_stl_run_spends_feedback_and_resumes(stl_run):
 
 
 def test_stl_records_a_fall_as_a_failed_trajectory_and_a_time_out_not(tmp_path):
-    trainer = Trainer(tiny_cfg("stl"), tmp_path, verbose=False)
+    trainer = Trainer(tiny_cfg("stl", **{"feedback.sl_falls_are_failures": True}), tmp_path, verbose=False)
     env, ring = trainer.env, trainer.stl.ring
     env.terminated.zero_(), env.time_outs.zero_()
     env.terminated[0], env.time_outs[1] = True, True
