@@ -21,7 +21,7 @@ from typing import Callable
 import torch
 
 from go1_stl.pbrl.buffers import SegmentStore, TrajectoryRing
-from go1_stl.pbrl.reward_model import RewardModel, preference_loss
+from go1_stl.pbrl.reward_model import ExtraLoss, RewardModel, preference_loss
 
 FITNESS_REDUCTIONS = ("sum", "mean")
 DELTA_MODES = ("fixed", "quantile")
@@ -55,6 +55,9 @@ class SelfLearningCfg:
     """SL pairs per member per gradient step."""
     gradient_steps: int = 1
     """Gradient steps per SL update."""
+    teacher_anchor_weight: float = 0.0
+    """Adds this times Eq. 2 on batch_size of the teacher-labelled pairs to every SL step (not in the
+    paper: 0 is its SL, which leaves the labelled pairs alone once the budget is spent)."""
     harvest_interval_steps: int = 50
     """Recorded steps between classifications of finished trajectories (done inside maybe_update)."""
 
@@ -63,6 +66,8 @@ class SelfLearningCfg:
             raise ValueError(f"fitness_reduction must be one of {list(FITNESS_REDUCTIONS)}, got {self.fitness_reduction!r}")
         if self.delta_mode not in DELTA_MODES:
             raise ValueError(f"delta_mode must be one of {list(DELTA_MODES)}, got {self.delta_mode!r}")
+        if self.teacher_anchor_weight < 0.0:
+            raise ValueError(f"teacher_anchor_weight must be >= 0, got {self.teacher_anchor_weight}")
         if not 0.0 <= self.delta_quantile <= 1.0:
             raise ValueError(f"delta_quantile must be in [0, 1], got {self.delta_quantile}")
         for name in (
@@ -147,10 +152,11 @@ class SelfLearning:
         self.counts["failed_trajectories"] += int(finished.failed.sum())
         self.counts["too_short_trajectories"] += len(finished) - usable
 
-    def update(self, model: RewardModel, gather: Gather | None = None) -> dict[str, float]:
-        """cfg.gradient_steps SL steps (Eq. 9). Returns sl_loss, sl_accuracy (fraction of the pairs the
-        members ranked σ⁰ ≻ σ¹ before each step) and sl_teacher_agreement (fraction with teacher return
-        of σ⁰ above σ¹: how much the fitness agrees with the teacher)."""
+    def update(self, model: RewardModel, gather: Gather | None = None, anchor: ExtraLoss | None = None) -> dict[str, float]:
+        """cfg.gradient_steps SL steps (Eq. 9, plus `anchor(model)` in each when given). Returns sl_loss
+        (Eq. 9 alone), sl_accuracy (fraction of the pairs the members ranked σ⁰ ≻ σ¹ before each step) and
+        sl_teacher_agreement (fraction with teacher return of σ⁰ above σ¹: how much the fitness agrees
+        with the teacher)."""
         if len(self.success) == 0 or len(self.failure) == 0:
             raise ValueError(
                 f"SL needs segments in both stores, B_S has {len(self.success)} and B_F {len(self.failure)}"
@@ -169,7 +175,7 @@ class SelfLearning:
                 )
             logits = model.preference_logits(seg_s, seg_f, per_member=True)
             loss = preference_loss(logits, torch.zeros(logits.shape[:-1], device=logits.device), "mean")
-            model.step(loss)
+            model.step(loss if anchor is None else loss + anchor(model))
             totals += torch.stack([
                 loss.detach(),
                 (logits[..., 0] > logits[..., 1]).float().mean(),

@@ -28,7 +28,7 @@ import torch
 
 from go1_stl.pbrl.buffers import BufferCfg, LabelledPairs, TrajectoryRing
 from go1_stl.pbrl.query import QueryCfg, select_queries
-from go1_stl.pbrl.reward_model import LABEL_SKIP, RewardModel, RewardModelCfg
+from go1_stl.pbrl.reward_model import LABEL_SKIP, ExtraLoss, RewardModel, RewardModelCfg
 from go1_stl.pbrl.schedule import MODES, PHASE_NAMES, Phase, ScheduleCfg, UpdateClock, phase_for, runs_sl, runs_tl
 from go1_stl.pbrl.self_learning import Gather, SelfLearning, SelfLearningCfg
 from go1_stl.pbrl.teacher import ScriptedTeacher, TeacherCfg
@@ -170,7 +170,7 @@ class STLPbRL:
                 out.update(tl_metrics)
             self._advance_phase(step_count)
         if runs_sl(self._phase) and self._sl_clock.due(step_count) and self.self_learning.ready:
-            sl_metrics = self.self_learning.update(self.reward_model, self.gather)
+            sl_metrics = self.self_learning.update(self.reward_model, self.gather, self._teacher_anchor())
             self.reward_model_updates += 1
             self._sl_clock.fire(step_count)
             self._sl_accuracy = sl_metrics["sl_accuracy"]
@@ -180,6 +180,21 @@ class STLPbRL:
             return {}
         out.update(self.metrics())
         return out
+
+    def _teacher_anchor(self) -> ExtraLoss | None:
+        """self_learning.teacher_anchor_weight × Eq. 2 on a fresh batch of labelled pairs per call (each
+        member its own; drawn with the reward model's generator, the same on every rank)."""
+        weight = self.cfg.self_learning.teacher_anchor_weight
+        if weight == 0.0 or len(self.labelled) == 0:
+            return None
+        seg0, seg1, labels = self.labelled.view()
+        shape = (self.reward_model.ensemble_size, self.cfg.self_learning.batch_size)
+
+        def anchor(model: RewardModel) -> torch.Tensor:
+            index = torch.randint(labels.shape[0], shape, generator=model.generator).to(labels.device)
+            return weight * model.tl_loss(seg0[index], seg1[index], labels[index], per_member=True)
+
+        return anchor
 
     def _teacher_round(self) -> dict[str, float]:
         """Ask, label and train once; {} if nothing could be asked yet."""

@@ -109,6 +109,8 @@ class FeedbackCfg:
     sl_min_success_segments: int = 256
     sl_batch_size: int = 128
     sl_gradient_steps: int = 4
+    sl_teacher_anchor_weight: float = 0.0
+    """Keeps the teacher's labels in every SL step with this weight (not in the paper; 0: its SL)."""
 
 
 @dataclass
@@ -301,7 +303,8 @@ def validate(cfg: TrainCfg) -> None:
                 raise TrainConfigError(f"unknown reward term '{name}' in reward.{group}: valid names are {', '.join(TERM_NAMES)}")
 
 
-FIELDS_ADDED_SINCE_V1: dict[str, Any] = {"walk": True, "symmetry": False, "feedback.sl_falls_are_failures": False}
+FIELDS_ADDED_SINCE_V1: dict[str, Any] = {"walk": True, "symmetry": False, "feedback.sl_falls_are_failures": False,
+                                         "feedback.sl_teacher_anchor_weight": 0.0}
 """Fields newer than some version-1 configs (section.field inside a section), with the value the runs
 that wrote those configs had."""
 

@@ -94,6 +94,7 @@ def stl_cfg(cfg: TrainCfg, max_episode_steps: int):
             min_success_segments=fb.sl_min_success_segments,
             batch_size=fb.sl_batch_size,
             gradient_steps=fb.sl_gradient_steps,
+            teacher_anchor_weight=fb.sl_teacher_anchor_weight,
         ),
         schedule=ScheduleCfg(
             tl_interval_steps=fb.round_interval_iterations,

@@ -47,3 +47,35 @@ def test_old_state_without_the_failed_count_loads():
     del state["counts"]["failed_trajectories"]
     learner.load_state_dict(state)
     assert learner.stats()["sl_failed_trajectories"] == 0.0
+
+
+def test_the_teacher_anchor_keeps_the_labels_that_sl_alone_overrules():
+    """SL ranks by feature 0, the teacher's pairs by feature 1 against feature 0: SL alone forgets them,
+    SL with the anchor learns a reward that satisfies both."""
+    from go1_stl.pbrl import LABEL_SIGMA1, BufferCfg, RewardModelCfg, SegmentBatch, STLPbRL, STLPbRLCfg
+
+    def segments(f0: float, f1: float, count: int = 64) -> torch.Tensor:
+        out = 0.1 * torch.randn(count, HORIZON, 2, generator=torch.Generator().manual_seed(int(10 * f0 + f1)))
+        out[..., 0] += f0
+        out[..., 1] += f1
+        return out
+
+    def trained(weight: float) -> tuple[float, float]:
+        cfg = STLPbRLCfg(
+            reward_model=RewardModelCfg(hidden_dims=(32, 32), normalization="none"),
+            buffer=BufferCfg(segment_length=HORIZON, max_episode_steps=LENGTH),
+            self_learning=SelfLearningCfg(batch_size=32, teacher_anchor_weight=weight),
+        )
+        stl = STLPbRL(cfg, input_dim=2, num_envs=1, device="cpu")
+        stl.labelled.add(segments(1.0, -1.0), segments(-1.0, 1.0), torch.full((64,), float(LABEL_SIGMA1)))
+        no_reward = torch.zeros(64, HORIZON)
+        stl.self_learning.success.add(SegmentBatch(segments(1.0, 0.0), no_reward, no_reward), torch.ones(64))
+        stl.self_learning.failure.add(SegmentBatch(segments(-1.0, 0.0), no_reward, no_reward), torch.zeros(64))
+        for _ in range(200):
+            sl_accuracy = stl.self_learning.update(stl.reward_model, None, stl._teacher_anchor())["sl_accuracy"]
+        return sl_accuracy, stl.reward_model.ranking_accuracy(*stl.labelled.view())
+
+    sl_alone, labels_alone = trained(0.0)
+    sl_anchored, labels_anchored = trained(1.0)
+    assert sl_alone == 1.0 and labels_alone < 0.5
+    assert sl_anchored == 1.0 and labels_anchored == 1.0

@@ -109,7 +109,7 @@ def test_slope_targets_train_and_evaluate_on_feet_that_can_grip_the_slope(cfg):
     assert task.env_overrides(user, resolve_target("slope30"))["randomization.friction.range"] == (0.2, 0.3), "the user's word is last"
 
 
-def test_falls_as_sl_failures_from_the_command_line_and_not_for_older_run_configs():
+def test_sl_options_from_the_command_line_and_not_for_older_run_configs():
     from go1_stl.train.config import from_dict, to_dict
 
     assert TrainCfg().feedback.sl_falls_are_failures is False
@@ -117,5 +117,6 @@ def test_falls_as_sl_failures_from_the_command_line_and_not_for_older_run_config
     older = to_dict(TrainCfg())
     older["feedback"]["sl_falls_are_failures"] = True
     assert from_dict(older).feedback.sl_falls_are_failures is True
-    del older["feedback"]["sl_falls_are_failures"]
+    del older["feedback"]["sl_falls_are_failures"], older["feedback"]["sl_teacher_anchor_weight"]
     assert from_dict(older).feedback.sl_falls_are_failures is False, "runs from before the setting classified falls by fitness"
+    assert from_dict(older).feedback.sl_teacher_anchor_weight == 0.0
