@@ -88,6 +88,7 @@ def main() -> int:
         "label": args.label,
         "symmetry": cfg.symmetry,
         "sl_falls_are_failures": cfg.feedback.sl_falls_are_failures,
+        "sl_teacher_anchor_weight": cfg.feedback.sl_teacher_anchor_weight,
         "seed": cfg.seed,
         "num_envs": cfg.num_envs,
         "iterations": clock.iteration,

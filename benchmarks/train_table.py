@@ -1,5 +1,5 @@
-"""Markdown table of the training results (issue 5) for BENCHMARKS.md: one row per (card, target, mode),
-mean ± std over the seeds found, from the files benchmarks/train_results.py writes.
+"""Markdown table of the training results (issue 5) for BENCHMARKS.md: one row per (card, target, mode,
+symmetry, SL variant), mean ± std over the seeds found, from the files benchmarks/train_results.py writes.
 
     python benchmarks/train_table.py benchmarks/results/train-*.json
 """
@@ -32,23 +32,34 @@ def reached(values: list[float | None], unit_scale: float, fmt: str) -> str:
     return f"{len(got)}/{len(values)}: {format(statistics.mean(got), fmt)}"
 
 
+def sl_variant(result: dict) -> str:
+    """The self-learning options a run changed from the paper's SL ("–" for none); results written
+    before an option existed ran without it."""
+    changed = []
+    if result.get("sl_falls_are_failures", False):
+        changed.append("falls → B_F")
+    if result.get("sl_teacher_anchor_weight", 0.0):
+        changed.append(f"teacher anchor {result['sl_teacher_anchor_weight']:g}")
+    return ", ".join(changed) or "–"
+
+
 def table(results: list[dict]) -> str:
     groups: dict[tuple, list[dict]] = defaultdict(list)
     for r in results:
         # Results written before these options trained without them.
-        groups[(r["card"], r["target"]["name"], r["mode"], r.get("symmetry", False), r.get("sl_falls_are_failures", False))].append(r)
+        groups[(r["card"], r["target"]["name"], r["mode"], r.get("symmetry", False), sl_variant(r))].append(r)
     lines = [
-        "| card | target | mode | symmetry | falls → B_F | seeds | iterations | env steps | E (cm) | height err (cm) | pitch err (deg) "
+        "| card | target | mode | symmetry | SL variant | seeds | iterations | env steps | E (cm) | height err (cm) | pitch err (deg) "
         "| fall rate | steps to E < 2 cm (M) | train steps/s per run (runs sharing the GPU) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     order = {"stl": 0, "pbrl": 1, "sl": 2, "oracle": 3}
-    for (card, target, mode, symmetric, falls_fail), runs in sorted(
-            groups.items(), key=lambda kv: (kv[0][0], kv[0][1], order.get(kv[0][2], 9), not kv[0][3], kv[0][4])):
+    for (card, target, mode, symmetric, variant), runs in sorted(
+            groups.items(), key=lambda kv: (kv[0][0], kv[0][1], order.get(kv[0][2], 9), not kv[0][3], kv[0][4] != "–", kv[0][4])):
         runs.sort(key=lambda r: r["seed"])
         final = [r.get("final") or {} for r in runs]
         lines.append(
-            f"| {card} | {target} | {mode} | {'on' if symmetric else 'off'} | {'on' if falls_fail else 'off'} | {','.join(str(r['seed']) for r in runs)} "
+            f"| {card} | {target} | {mode} | {'on' if symmetric else 'off'} | {variant} | {','.join(str(r['seed']) for r in runs)} "
             f"| {'/'.join(sorted({str(r['iterations']) for r in runs}))} "
             f"| {statistics.mean(r['env_steps'] for r in runs) / 1e6:.1f} M "
             f"| {mean_std([f.get('corner_error_cm') for f in final])} "
