@@ -109,8 +109,9 @@ class FeedbackCfg:
     sl_min_success_segments: int = 256
     sl_batch_size: int = 128
     sl_gradient_steps: int = 4
-    sl_teacher_anchor_weight: float = 0.0
-    """Keeps the teacher's labels in every SL step with this weight (not in the paper; 0: its SL)."""
+    sl_teacher_anchor_weight: float = 1.0
+    """Keeps the teacher's labels in every SL step with this weight (not in the paper; 0: its SL, which
+    on slope30 at CPU scale ended 1.5 cm further from the target, BENCHMARKS.md)."""
 
 
 @dataclass

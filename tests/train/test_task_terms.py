@@ -113,6 +113,7 @@ def test_sl_options_from_the_command_line_and_not_for_older_run_configs():
     from go1_stl.train.config import from_dict, to_dict
 
     assert TrainCfg().feedback.sl_falls_are_failures is False
+    assert TrainCfg().feedback.sl_teacher_anchor_weight == 1.0
     assert resolve_config(TrainCfg(), {"feedback.sl_falls_are_failures": "true"}, cuda_available=False).feedback.sl_falls_are_failures is True
     older = to_dict(TrainCfg())
     older["feedback"]["sl_falls_are_failures"] = True
