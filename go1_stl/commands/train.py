@@ -12,6 +12,17 @@ from pathlib import Path
 HELP = "train a Go1 policy with STL-PbRL (PPO + learned preference reward) for a posture target"
 
 
+def recent_fall_rate(history: list[dict[str, float]], iterations: int = 10) -> str:
+    """The fall rate of the episodes that ended in the last `iterations` training iterations (one
+    iteration alone often ends none)."""
+    rows = [r for r in history[-iterations:] if r.get("episodes", 0) > 0]
+    episodes = sum(r["episodes"] for r in rows)
+    if episodes == 0:
+        return f"no episode ended in the last {iterations} iterations"
+    falls = sum(r["fall_rate"] * r["episodes"] for r in rows)
+    return f"fall rate {falls / episodes:.2f} over the last {iterations} iterations' {episodes:.0f} episodes"
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from go1_stl.targets import PRESETS as TARGETS
     from go1_stl.train.config import MODES, PRESETS
@@ -132,7 +143,8 @@ def run(args: argparse.Namespace) -> int:
               f"`go1-stl train --resume {trainer.run_dir}`" + (f" --gpus {world.size}" if world.size > 1 else ""))
         return 0
     print(f"done: {clock.iteration} iterations, {clock.env_steps} env steps in {clock.wall_s:.0f} s; "
-          f"corner error E {last.get('corner_error_cm', math.nan):.2f} cm, fall rate {last.get('fall_rate', math.nan):.2f}")
+          f"corner error E {last.get('corner_error_cm', math.nan):.2f} cm, {recent_fall_rate(clock.history)}; "
+          f"evaluate with `go1-stl eval {trainer.run_dir}`")
     if not args.no_export:
         out = trainer.export()
         print(f"exported policy: {out}/policy.onnx (+ policy.json, policy.pt)")

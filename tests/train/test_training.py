@@ -149,3 +149,13 @@ def test_falls_are_counted_by_the_heading_each_episode_started_with():
     assert {k: v["episodes"] for k, v in sectors.items()} == {
         "uphill": 3, "across, uphill on the right": 1, "across, uphill on the left": 1, "downhill": 3}
     assert sectors["uphill"]["fall_rate"] == pytest.approx(1 / 3) and sectors["downhill"]["fall_rate"] == pytest.approx(2 / 3)
+
+
+def test_the_closing_line_reports_the_fall_rate_of_recent_episodes():
+    from go1_stl.commands.train import recent_fall_rate
+
+    none_ended = {"episodes": 0.0, "fall_rate": float("nan")}
+    assert recent_fall_rate([none_ended] * 12) == "no episode ended in the last 10 iterations"
+    rows = [{"episodes": 4.0, "fall_rate": 0.25}] + [none_ended] * 8 + [{"episodes": 6.0, "fall_rate": 0.5}, none_ended]
+    assert recent_fall_rate(rows) == "fall rate 0.50 over the last 10 iterations' 6 episodes", "the first row is 11 back"
+    assert recent_fall_rate(rows[:-1]) == "fall rate 0.40 over the last 10 iterations' 10 episodes"
