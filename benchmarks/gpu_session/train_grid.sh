@@ -1,15 +1,15 @@
 #!/usr/bin/env bash
 # Issue 5's training runs, all at once on the one GPU, for $1 seconds of training each; repeat to
-# resume. RUNS / ITERATIONS override the grid (target:mode:seed[:no-symmetry] ...; a 4th field "no-symmetry"
-# trains that run without mirror augmentation, named train-<target>-<mode>-no-symmetry-seed<k>); TRAIN_ARGS go
-# to every run.
+# resume. RUNS / ITERATIONS override the grid (target:mode:seed[:variant] ...; a 4th field "no-symmetry"
+# trains that run without mirror augmentation, "paper-sl" with the paper's self-learning (no teacher anchor),
+# named train-<target>-<mode>-<variant>-seed<k>); TRAIN_ARGS go to every run.
 # BENCH_ALGOS (e.g. "pebble,stl-pebble,mrn,stl-mrn") also advances stl_bench runs on BENCH_TASKS
 # (default metaworld:window-open, 3 seeds each) for the same time, niced, on the same GPU.
 set -uo pipefail
 budget_s="$1"; final="${2:-}"
 source .dsite/env.sh
 export OMP_NUM_THREADS=1 GO1_STL_COMMIT="${GO1_STL_COMMIT:-unknown}"
-RUNS="${RUNS:-slope30:stl:0 slope30:stl:1 slope30:stl:2 slope30:pbrl:0 slope30:pbrl:1 slope30:pbrl:2 slope30:oracle:0 slope30:oracle:0:no-symmetry height20:stl:0 height20:pbrl:0 height20:oracle:0}"
+RUNS="${RUNS:-slope30:stl:0 slope30:stl:1 slope30:stl:2 slope30:stl:0:paper-sl slope30:pbrl:0 slope30:pbrl:1 slope30:pbrl:2 slope30:oracle:0 slope30:oracle:0:no-symmetry height20:stl:0 height20:pbrl:0 height20:oracle:0}"
 ITERATIONS="${ITERATIONS:-150}"
 n=$(echo $RUNS | wc -w)
 mkdir -p logs/results
@@ -19,6 +19,7 @@ for run in $RUNS; do
   IFS=: read -r target mode seed variant <<< "$run"
   extra=()
   [ "$variant" = "no-symmetry" ] && extra=(--label no-symmetry --set symmetry=false)
+  [ "$variant" = "paper-sl" ] && extra=(--label paper-sl --set feedback.sl_teacher_anchor_weight=0)
   python3 benchmarks/train_results.py --target "$target" --mode "$mode" --seed "$seed" "${extra[@]}" \
     --iterations "$ITERATIONS" --budget-s "$budget_s" --runs-dir logs/results --out logs/results/json \
     --runs-sharing-gpu "$n" $final ${TRAIN_ARGS:-} > "logs/results/$target-$mode${variant:+-$variant}-seed$seed.log" 2>&1 &
