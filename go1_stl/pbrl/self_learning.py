@@ -147,9 +147,10 @@ class SelfLearning:
         self.success.add(segments[advantageous], segment_fitness[advantageous])
         self.failure.add(segments[~advantageous], segment_fitness[~advantageous])
         usable = torch.unique(owner).numel()
+        successes, failures = torch.stack([succeeded.sum(), finished.failed.sum()]).tolist()  # one sync
         self.counts["trajectories"] += len(finished)
-        self.counts["success_trajectories"] += int(succeeded.sum())
-        self.counts["failed_trajectories"] += int(finished.failed.sum())
+        self.counts["success_trajectories"] += successes
+        self.counts["failed_trajectories"] += failures
         self.counts["too_short_trajectories"] += len(finished) - usable
 
     def update(self, model: RewardModel, gather: Gather | None = None, anchor: ExtraLoss | None = None) -> dict[str, float]:
