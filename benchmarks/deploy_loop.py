@@ -108,6 +108,7 @@ def run_path(policy: str, motor_side: str, args: argparse.Namespace, tmp: Path) 
                 "max_state_gap_ms",
                 "command_to_packet_ms",
                 "bridge_hop_ms",
+                "bridge_hop_parts_ms",
             )
         }
     return command, record

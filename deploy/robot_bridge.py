@@ -9,12 +9,9 @@ that accepts datagrams from that address only. It sends a LowCmd at 400 Hz and, 
 JointCommand arrives; every packet goes through the bridge's own safety layer
 (deploy.robot_bridge_safety). Any sample on `go1/<id>/estop` latches damping until restart.
 
-A JointCommand is checked and sent on in the Zenoh callback that delivers it: a hand-over to the
-loop would add a thread wake-up to every command. The loop blocks in select() on the socket (a
-LowState is forwarded as soon as it arrives, without spinning) and on a pipe that the e-stop
-callback and the signal handler write to, and sends the 400 Hz packets between commands. One lock
-orders the two threads' work on the safety layer, the stats and the socket; the log records both
-queue are written by the loop, after its packets are out.
+The loop blocks in select() on the socket and on a pipe that the Zenoh callbacks (commands,
+e-stop; 50 Hz at most) write to, so that a LowState is forwarded and a command sent on as soon
+as it arrives, without spinning.
 """
 
 from __future__ import annotations
@@ -27,7 +24,6 @@ import os
 import select
 import signal
 import socket
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -265,21 +261,11 @@ class RobotBridge:
         self._udp_topic = packet_topics(self.keys)[0]
         self._stop_requested = False
         self._wake_w: int | None = None
-        self._lock = threading.Lock()
-        """Held by whichever thread works on the safety layer, the stats, the socket or the log queue."""
-        self._sock: socket.socket | None = None
-        """The socket the command callback sends on: None before the loop runs and from the shutdown on."""
-        self._next_send_ns = 0
-        """When the loop sends its next packet; a command sent by the callback moves it."""
-        self._callback_error: Exception | None = None
 
     def _on_signal(self, signum, frame) -> None:
         # A flag, not an exception: an exception could land between a packet's send and its
         # count or log record, and the log would then disagree with what went on the wire.
         self._stop_requested = True
-        self._wake()
-
-    def _wake(self) -> None:
         if self._wake_w is not None:
             try:
                 os.write(self._wake_w, b"\0")
@@ -301,16 +287,14 @@ class RobotBridge:
         self._wake_w = wake_w
         previous = {s: signal.signal(s, self._on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         logger = None
-        commands = None
         start_ns = time.monotonic_ns()
         try:
             self._state_out = Sender(session, self.keys.state, block=False)
+            commands = _Inbox(session, self.keys.cmd, wake_w)
+            estops = _Inbox(session, self.keys.estop, wake_w)
             if cfg.log_path is not None:
                 logger = RobotBridgeLogger(cfg.log_path, self.keys, self.wire, self._metadata(), cfg.flush_interval_s)
             self._logger = logger
-            self._sock, self._next_send_ns = sock, start_ns
-            commands = session.declare_subscriber(self.keys.cmd, self._on_command)
-            estops = _Inbox(session, self.keys.estop, wake_w)
             host, port = cfg.robot_addr
             self._log(
                 f"{READY_LINE} robot '{cfg.robot_id}' on {endpoint(cfg.port)}, robot at udp {host}:{port} "
@@ -322,12 +306,8 @@ class RobotBridge:
             # Long-lived set-up objects leave the collector's view: collections stay short.
             gc.collect()
             gc.freeze()
-            self._loop(sock, wake_r, estops, start_ns)
+            self._loop(sock, wake_r, commands, estops, start_ns)
         finally:
-            with self._lock:
-                self._sock = None  # the command callback sends no more
-            if commands is not None:
-                commands.undeclare()
             self._shutdown(sock)
             self._write_log(time.monotonic_ns())
             for s, handler in previous.items():
@@ -378,68 +358,38 @@ class RobotBridge:
         sock.setblocking(False)
         return sock
 
-    def _loop(self, sock: socket.socket, wake_r: int, estops: _Inbox, start_ns: int) -> None:
+    def _loop(self, sock: socket.socket, wake_r: int, commands: _Inbox, estops: _Inbox, start_ns: int) -> None:
         cfg = self.config
         period_ns = _STATE_PERIOD_NS
         probe_ns = int(cfg.safety.probe_interval_s * 1e9)
         stop_ns = start_ns + int(cfg.duration_s * 1e9) if cfg.duration_s is not None else None
+        next_send_ns = start_ns
         while not self._stop_requested and (stop_ns is None or time.monotonic_ns() < stop_ns):
-            timeout_s = max(0.0, (self._next_send_ns - time.monotonic_ns()) * 1e-9)
+            timeout_s = max(0.0, (next_send_ns - time.monotonic_ns()) * 1e-9)
             ready, _, _ = select.select([sock, wake_r], [], [], timeout_s)
             if wake_r in ready:
                 try:
                     os.read(wake_r, 4096)
                 except BlockingIOError:
                     pass
-            if self._callback_error is not None:
-                raise self._callback_error
-            with self._lock:
-                if sock in ready:
-                    self._receive(sock)
-                for _payload, recv_ns in estops.take():
-                    self._trip_event(self.safety.e_stop(), recv_ns)
-                now = time.monotonic_ns()
-                if now >= self._next_send_ns:
-                    waiting = self.safety.mode(now) == BridgeMode.WAITING
-                    late = not waiting and now - self._next_send_ns > period_ns
-                    self._send(sock, now)
-                    self.stats.overruns += late
-                    if waiting:
-                        self._next_send_ns = now + probe_ns
-                    else:
-                        self._next_send_ns = now + period_ns if late else self._next_send_ns + period_ns
-            self._write_log(now)
-
-    def _on_command(self, sample) -> None:
-        """Zenoh callback: a JointCommand is checked and, once the robot has answered, sent on at once.
-        An error here would stay in Zenoh's thread: the loop raises it."""
-        try:
-            self._forward_command(sample)
-        except Exception as err:
-            self._callback_error = err
-            self._wake()
-
-    def _forward_command(self, sample) -> None:
-        recv_ns = time.monotonic_ns()
-        payload = sample.payload.to_bytes()
-        try:
-            cmd = JointCommand.decode(payload)
-        except MessageError as err:
-            with self._lock:
-                self.stats.rejected_commands += 1
-                self._log_later("rejected", self.keys.cmd, payload, recv_ns, str(err))
-            return
-        with self._lock:
-            if self._sock is None:
-                return
-            self.stats.commands += 1
-            self._log_later("command", cmd, payload, recv_ns)
-            self.safety.on_command(cmd, recv_ns)
+            if sock in ready:
+                self._receive(sock)
+            for _payload, recv_ns in estops.take():
+                self._trip_event(self.safety.e_stop(), recv_ns)
+            new_command = self._take_commands(commands)
             now = time.monotonic_ns()
-            if self.safety.mode(now) != BridgeMode.WAITING:
-                self._send(self._sock, now)
+            mode = self.safety.mode(now)
+            if mode == BridgeMode.WAITING:
+                if now >= next_send_ns:
+                    self._send(sock, now)
+                    next_send_ns = now + probe_ns
+            elif new_command or now >= next_send_ns:
+                late = not new_command and now - next_send_ns > period_ns
+                self._send(sock, now)
+                self.stats.overruns += late
                 # A command sent at once re-phases the 400 Hz schedule on it.
-                self._next_send_ns = now + _STATE_PERIOD_NS
+                next_send_ns = now + period_ns if new_command or late else next_send_ns + period_ns
+            self._write_log(now)
 
     def _receive(self, sock: socket.socket) -> None:
         received: list[tuple[LowState, bytes, int]] = []
@@ -483,6 +433,21 @@ class RobotBridge:
         if watch_s is not None and (self._watch_ns is None or recv_ns - self._watch_ns >= watch_s * 1e9):
             self._watch_ns = recv_ns
             self._log(watch_line(low, self.stats.low_states, self.counters))
+
+    def _take_commands(self, commands: _Inbox) -> bool:
+        newest: JointCommand | None = None
+        for payload, recv_ns in commands.take():
+            try:
+                cmd = JointCommand.decode(payload)
+            except MessageError as err:
+                self.stats.rejected_commands += 1
+                self._log_later("rejected", self.keys.cmd, payload, recv_ns, str(err))
+                continue
+            self.stats.commands += 1
+            self._log_later("command", cmd, payload, recv_ns)
+            self.safety.on_command(cmd, recv_ns)
+            newest = cmd
+        return newest is not None
 
     def _send(self, sock: socket.socket, now_ns: int) -> None:
         decision = self.safety.decide(now_ns)
@@ -534,22 +499,21 @@ class RobotBridge:
     def _write_log(self, now_ns: int) -> None:
         if self._logger is None:
             return
-        with self._lock:
-            records, self._later = self._later, []
-        for method, args in records:
+        for method, args in self._later:
             getattr(self._logger, method)(*args)
+        self._later.clear()
         self._logger.maybe_flush(now_ns)
 
     def _mode_events(self, decision: Decision, now_ns: int) -> None:
+        logger = self._logger
         if decision.mode != self._last_mode:
             before = "start" if self._last_mode is None else self._last_mode.name.lower()
             level = LOG_WARNING if decision.mode == BridgeMode.TRIPPED else LOG_INFO
-            self._log_later("event", now_ns, f"{before} -> {decision.mode.name.lower()}", level)
+            logger.event(now_ns, f"{before} -> {decision.mode.name.lower()}", level)
             self._last_mode = decision.mode
         rising = decision.clamps & ~self._last_clamps
         if rising:
-            clamped = ",".join(c.name.lower() for c in Clamp if rising & c)
-            self._log_later("event", now_ns, f"clamped: {clamped}", LOG_WARNING)
+            logger.event(now_ns, "clamped: " + ",".join(c.name.lower() for c in Clamp if rising & c), LOG_WARNING)
         self._last_clamps = decision.clamps
 
     def _trip_event(self, new_trips: int, now_ns: int) -> None:
@@ -558,7 +522,8 @@ class RobotBridge:
         names = [t.name.lower() for t in Trip if new_trips & t]
         self.stats.trips.extend(names)
         self._log(f"robot-bridge: damping latched ({', '.join(names)})")
-        self._log_later("event", now_ns, f"tripped: {','.join(names)}", LOG_WARNING)
+        if self._logger is not None:
+            self._logger.event(now_ns, f"tripped: {','.join(names)}", LOG_WARNING)
 
     def _shutdown(self, sock: socket.socket) -> None:
         """Damping for `shutdown_damping_s` (the robot keeps the last command it got)."""
