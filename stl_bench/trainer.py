@@ -193,11 +193,12 @@ class Trainer:
             action = torch.rand(obs.shape[0], self.env.action_dim, device=self.device, generator=self.generator) * 2 - 1
         else:
             action = self.agent.act(obs[:, None], sample=True)[:, 0]
-        # Fetch the action before launching the update: on a GPU the update then runs while the CPU
-        # steps the environments (nothing in it waits for the host).
-        action_np = action.cpu().numpy()
+        # The update of this step does not see this step's transition (B-Pref's order), so the
+        # environments step meanwhile: in worker processes on other cores, and on a GPU the update's
+        # kernels run while the CPU steps in-process environments (nothing in it waits for the host).
+        self.env.step_async(action.cpu().numpy())
         self._update(self.step)
-        result = self.env.step(action_np)
+        result = self.env.step_wait()
         next_obs = torch.as_tensor(result.obs, dtype=torch.float32, device=self.device)
         rm_input = torch.cat([obs, action], dim=-1)
         true_reward = torch.as_tensor(result.reward, dtype=torch.float32, device=self.device)

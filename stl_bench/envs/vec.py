@@ -64,6 +64,7 @@ class VecTaskEnv:
         self.action_dim: int = first.action_dim
         self.episode_steps: int = first.episode_steps
         self._episode_step = 0
+        self._pending: np.ndarray | None = None
 
     def reset(self) -> np.ndarray:
         self._episode_step = 0
@@ -85,6 +86,17 @@ class VecTaskEnv:
             success = speed >= target
             fitness = dmc_fitness(speed, target)
         return VecStep(obs, reward, fitness, success, self._episode_step == self.episode_steps)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Hand over the actions of a step whose result `step_wait` returns; in-process, the step
+        itself runs in `step_wait`."""
+        self._pending = actions
+
+    def step_wait(self) -> VecStep:
+        actions, self._pending = self._pending, None
+        if actions is None:
+            raise RuntimeError("step_wait() without step_async()")
+        return self.step(actions)
 
     def rng_states(self) -> list[Any]:
         return [task.rng_state() for task in self._tasks]
@@ -147,18 +159,29 @@ class SubprocVecTaskEnv:
         self.num_envs = len(seeds)
         self.obs_dim, self.action_dim, self.episode_steps = probe.obs_dim, probe.action_dim, probe.episode_steps
 
-    def _all(self, command: str, payloads: Sequence[Any] | None = None) -> list[Any]:
+    def _send_all(self, command: str, payloads: Sequence[Any] | None = None) -> None:
         for i, connection in enumerate(self._connections):
             connection.send((command, None if payloads is None else payloads[i]))
+
+    def _all(self, command: str, payloads: Sequence[Any] | None = None) -> list[Any]:
+        self._send_all(command, payloads)
         return [connection.recv() for connection in self._connections]
 
     def reset(self) -> np.ndarray:
         return np.concatenate(self._all("reset"))
 
     def step(self, actions: np.ndarray) -> VecStep:
+        self.step_async(actions)
+        return self.step_wait()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Start a step in the workers: the caller works on while they step (`step_wait` collects)."""
         if actions.shape != (self.num_envs, self.action_dim):
             raise ValueError(f"actions must have shape {(self.num_envs, self.action_dim)}, got {actions.shape}")
-        parts = self._all("step", [actions[a:b] for a, b in self._chunks])
+        self._send_all("step", [actions[a:b] for a, b in self._chunks])
+
+    def step_wait(self) -> VecStep:
+        parts = [connection.recv() for connection in self._connections]
         return VecStep(
             obs=np.concatenate([p.obs for p in parts]),
             reward=np.concatenate([p.reward for p in parts]),

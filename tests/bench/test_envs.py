@@ -100,8 +100,15 @@ def test_worker_processes_give_the_same_steps():
     try:
         np.testing.assert_array_equal(local.reset(), remote.reset())
         actions = np.random.default_rng(0).uniform(-1, 1, (20, 3, local.action_dim))
-        for action in actions:
-            a, b = local.step(action), remote.step(action)
+        for i, action in enumerate(actions):
+            # Every other step started in the workers and collected later, as the trainer does.
+            if i % 2:
+                a = local.step(action)
+                remote.step_async(action)
+                b = remote.step_wait()
+            else:
+                local.step_async(action)
+                a, b = local.step_wait(), remote.step(action)
             np.testing.assert_array_equal(a.obs, b.obs)
             np.testing.assert_array_equal(a.reward, b.reward)
             np.testing.assert_array_equal(a.fitness, b.fitness)
@@ -112,3 +119,10 @@ def test_worker_processes_give_the_same_steps():
         np.testing.assert_array_equal(remote.reset(), first)
     finally:
         remote.close()
+
+
+def test_step_wait_needs_a_step_async():
+    env = VecTaskEnv("dmc", "walker", [0])
+    env.reset()
+    with pytest.raises(RuntimeError, match="step_async"):
+        env.step_wait()

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+from stl_bench.rundir import prepare_run_dir
 from stl_bench.trainer import Trainer
-from tests.bench.conftest import TINY_STEPS
+from tests.bench.conftest import TINY_STEPS, tiny_config
 from tests.bench.runs import METAWORLD_TASK, SNAPSHOT_STEP, snapshot_dir, trained
 
 
@@ -60,3 +61,20 @@ def test_checkpoint_from_another_configuration_is_refused(tmp_path):
     other = dataclasses.replace(straight.cfg, mistake=0.2)
     with pytest.raises(ValueError, match="different configuration"):
         Trainer(other, straight.seeds, tmp_path, device="cpu", tensorboard=False, resume=True)
+
+
+def test_envs_in_a_worker_process_train_the_same_run(tmp_path):
+    """With `env_workers` the environments step in another process while the update runs: the run
+    is the same as with in-process environments."""
+    cfg = tiny_config("metaworld", METAWORLD_TASK, "stl-pebble", steps=SNAPSHOT_STEP)
+    states = []
+    for workers in (0, 1):
+        run_dir = tmp_path / f"workers{workers}"
+        prepare_run_dir(run_dir, cfg, (0, 1), resume=False)
+        trainer = Trainer(cfg, (0, 1), run_dir, device="cpu", tensorboard=False, env_workers=workers)
+        trainer.train()
+        state = trainer.state_dict()
+        trainer.close()
+        state.pop("git_commit")
+        states.append(state)
+    _assert_same(*states)
