@@ -11,7 +11,7 @@
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 import datetime
 import json
 import os
@@ -223,7 +223,7 @@ def synthetic_worker(rank: int, port: int, out_dir: Path, mode: str = "stl", sl_
 def test_other_modes_keep_the_ranks_in_step(tmp_path, mode, phases):
     """Teacher only (SL never gathers) and SL only (no teacher): no rank waits for another in vain."""
     spawn(synthetic_worker, tmp_path, mode)
-    first, second = [torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in range(RANKS)]
+    first, second = [torch.load(tmp_path / f"rank{r}.pt", weights_only=True) for r in range(RANKS)]
     for key, value in first["rm"]["network"].items():
         assert torch.equal(value, second["rm"]["network"][key]) and not torch.equal(value, first["initial_rm"][key])
     assert [name for _, name in first["phase_history"]] == phases and first["phase_history"] == second["phase_history"]
@@ -233,7 +233,7 @@ def test_other_modes_keep_the_ranks_in_step(tmp_path, mode, phases):
 
 def test_shared_reward_model_gathers_labels_and_sl_pairs_from_both_ranks(tmp_path):
     spawn(synthetic_worker, tmp_path)
-    ranks = [torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in range(RANKS)]
+    ranks = [torch.load(tmp_path / f"rank{r}.pt", weights_only=True) for r in range(RANKS)]
     first, second = ranks
     assert first["initial_rm"].keys() == second["initial_rm"].keys()
     for key in first["initial_rm"]:
@@ -277,7 +277,7 @@ def test_the_reference_sl_keeps_the_ranks_in_step(tmp_path):
     """The authors' SL (disagreement-chosen SL pairs, kept and shared with the teacher's set): each rank
     selects its share, the gathered pairs are the same on both ranks, and so are the RM and the labels."""
     spawn(synthetic_worker, tmp_path, "stl", "reference")
-    first, second = [torch.load(tmp_path / f"rank{r}.pt", weights_only=False) for r in range(RANKS)]
+    first, second = [torch.load(tmp_path / f"rank{r}.pt", weights_only=True) for r in range(RANKS)]
     for key, value in first["rm"]["network"].items():
         assert torch.equal(value, second["rm"]["network"][key]), f"RM parameter {key} differs between ranks"
     assert first["phase_history"] == second["phase_history"]
@@ -300,7 +300,7 @@ def snapshot(trainer: Trainer) -> dict:
         "learning_rate": trainer.alg.learning_rate,
         "stl": trainer.stl.state_dict(include_recent_steps=False),
         "torch_rng": torch.get_rng_state(),
-        "clock": copy.deepcopy(trainer.clock),
+        "clock": dataclasses.asdict(trainer.clock),
     }
 
 
@@ -332,7 +332,7 @@ def trainer_worker(rank: int, port: int, run_dir: Path, out_dir: Path) -> None:
 def two_rank_run(tmp_path_factory) -> tuple[list[dict], Path]:
     root = tmp_path_factory.mktemp("two_ranks")
     spawn(trainer_worker, root / "runs", root)
-    ranks = [torch.load(root / f"rank{r}.pt", weights_only=False) for r in range(RANKS)]
+    ranks = [torch.load(root / f"rank{r}.pt", weights_only=True) for r in range(RANKS)]
     return ranks, Path(ranks[0]["run_dir"])
 
 
@@ -379,12 +379,12 @@ class TestTwoRankTrainer:
         ranks, run_dir = two_rank_run
         for rank in ranks:
             trained, restored = rank["trained"], rank["restored"]
-            assert restored["clock"].iteration == 2
+            assert restored["clock"]["iteration"] == 2
             assert torch.equal(restored["torch_rng"], trained["torch_rng"])
             for part in ("teacher", "labelled", "self_learning"):
                 assert_equal_states(restored["stl"][part], trained["stl"][part], part)
             assert_equal_states(restored["stl"]["reward_model"], trained["stl"]["reward_model"], "reward_model")
-            assert rank["final"]["clock"].iteration == 3
+            assert rank["final"]["clock"]["iteration"] == 3
             assert rank["final"]["stl"]["teacher"]["feedback_used"] == 4, "no new labels after the budget"
         with pytest.raises(CheckpointError, match="written by a run of 2 process"):
             Trainer(tiny_cfg(), run_dir, resume_state=load_checkpoint(run_dir), verbose=False)
