@@ -61,7 +61,7 @@ from deploy.go1_udp.packets import (
 )
 from deploy.messages import CommandMode, JointCommand, RobotState, SimTruth
 from deploy.sim_bridge import PHYSICS_DT_S, BridgeConfig, SimBridge
-from deploy.timing import latency_summary_ms, request_realtime, sleep_until
+from deploy.timing import latency_summary_ms, next_deadline, request_realtime, sleep_until
 from deploy.transport import DEFAULT_ROBOT_ID, LOOPBACK_HOST, Keys, Receiver, Sender, TransportError, open_session
 from go1_stl.contract.errors import UserError
 from robots.go1 import constants as robot
@@ -369,11 +369,8 @@ def _serve(fake: FakeRobot, sock: socket.socket, truths: _Truths | None, stats: 
             if truths is not None:
                 truths.publish(stats)
             stats.steps += 1
-            next_ns += period_ns
-            if time.monotonic_ns() > next_ns:
-                stats.overruns += 1
-                if time.monotonic_ns() - next_ns > 4 * period_ns:
-                    next_ns = time.monotonic_ns()
+            next_ns, overrun = next_deadline(next_ns, period_ns)
+            stats.overruns += overrun
     finally:
         stats.wall_s = (time.monotonic_ns() - start_ns) * 1e-9
         stats.sim_s = physics.data.time

@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from deploy.messages import CommandFlag, CommandMode, JointCommand, RobotState, SimTruth, StateFlag, TruthContact
-from deploy.timing import latency_summary_ms, request_realtime, sleep_until
+from deploy.timing import latency_summary_ms, next_deadline, request_realtime, sleep_until
 from deploy.transport import DEFAULT_PORT, DEFAULT_ROBOT_ID, Keys, Receiver, Sender, endpoint, open_session
 from go1_stl.contract.errors import UserError
 from go1_stl.contract.posture import posture_above_plane
@@ -387,12 +387,8 @@ def _serve(
             # The truth of a step carries the seq of that step's RobotState.
             truth_out.send(bridge.truth(), seq=state.seq)
             stats.steps += 1
-            next_ns += period_ns
-            if time.monotonic_ns() > next_ns:
-                stats.overruns += 1
-                # Far behind (machine stalled): resume from now rather than bursting to catch up.
-                if time.monotonic_ns() - next_ns > 4 * period_ns:
-                    next_ns = time.monotonic_ns()
+            next_ns, overrun = next_deadline(next_ns, period_ns)
+            stats.overruns += overrun
     finally:
         stats.wall_s = (time.monotonic_ns() - start_ns) * 1e-9
         stats.sim_s = bridge.data.time

@@ -21,6 +21,17 @@ def sleep_until(deadline_ns: int, spin_ns: int) -> int:
     return now
 
 
+def next_deadline(deadline_ns: int, period_ns: int) -> tuple[int, bool]:
+    """The deadline a period after `deadline_ns`, and whether the clock is already past it (an
+    overrun). Far behind (a stalled machine) the schedule resumes from now rather than bursting to
+    catch up."""
+    next_ns = deadline_ns + period_ns
+    now = time.monotonic_ns()
+    if now <= next_ns:
+        return next_ns, False
+    return (now if now - next_ns > 4 * period_ns else next_ns), True
+
+
 def request_realtime(priority: int | None) -> str:
     """Run the calling thread (and the threads it starts afterwards, e.g. Zenoh's) under
     SCHED_FIFO at `priority` (1-99) when the OS allows it; returns what was obtained. Call it
