@@ -79,82 +79,31 @@ def test_onnx_export_matches_torch_actor(stl_run):
     assert sidecar["target"]["name"] == "slope30" and sidecar["run"]["mode"] == "stl"
 
 
+def _go1_stl(*args: str, timeout_s: int = 600) -> subprocess.CompletedProcess:
+    """`go1-stl ARGS` in a subprocess; asserts it succeeded."""
+    done = subprocess.run(
+        [sys.executable, "-m", "go1_stl", *args], capture_output=True, text=True, timeout=timeout_s, check=False
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done
+
+
 def test_cli_train_export_eval(tmp_path):
     """The commands a user runs, in subprocesses: train (tiny), export, eval."""
-    train = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "go1_stl",
-            "train",
-            "--target",
-            "height20",
-            "--preset",
-            "tiny",
-            "--device",
-            "cpu",
-            "--log-root",
-            str(tmp_path),
-            "--run-name",
-            "cli",
-            "--quiet",
-            "--no-export",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert train.returncode == 0, train.stderr[-2000:]
+    _go1_stl(
+        "train", "--target", "height20", "--preset", "tiny", "--device", "cpu", "--log-root", str(tmp_path),
+        "--run-name", "cli", "--quiet", "--no-export",
+    )  # fmt: skip
     run_dir = next((tmp_path / "height20").glob("*_cli"))
-    export = subprocess.run(
-        [sys.executable, "-m", "go1_stl", "export", str(run_dir)], capture_output=True, text=True, timeout=300
-    )
-    assert export.returncode == 0, export.stderr[-2000:]
-    evaluation = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "go1_stl",
-            "eval",
-            str(run_dir),
-            "--episodes",
-            "2",
-            "--episode-length-s",
-            "0.5",
-            "--device",
-            "cpu",
-            "--mujoco",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert evaluation.returncode == 0, evaluation.stderr[-2000:]
+    _go1_stl("export", str(run_dir), timeout_s=300)
+    short_eval = ("--episodes", "2", "--episode-length-s", "0.5", "--device", "cpu")
+    _go1_stl("eval", str(run_dir), *short_eval, "--mujoco")
     result = json.loads((run_dir / "eval" / "eval.json").read_text())
     for section in ("batched_env", "c_mujoco"):
         for key in ("corner_error_cm", "height_error_cm", "pitch_error_deg", "lin_vel_error_m_s"):
             assert np.isfinite(result[section][key])
     assert (run_dir / "eval" / "posture.png").stat().st_size > 10_000
-    mirrored = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "go1_stl",
-            "eval",
-            str(run_dir),
-            "--episodes",
-            "2",
-            "--episode-length-s",
-            "0.5",
-            "--device",
-            "cpu",
-            "--mirror",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert mirrored.returncode == 0, mirrored.stderr[-2000:]
+    _go1_stl("eval", str(run_dir), *short_eval, "--mirror")
     result = json.loads((run_dir / "eval-mirror" / "eval.json").read_text())
     assert result["config"]["mirror"] is True and np.isfinite(result["batched_env"]["corner_error_cm"])
 
