@@ -146,9 +146,10 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument(
         "--welch",
         nargs=2,
+        action="append",
         metavar=("METHOD_A", "METHOD_B"),
         default=None,
-        help="Welch's t-test of the final values of two methods on every task",
+        help="Welch's t-test of the final values of two methods on every task (repeat for more pairs)",
     )
     return parser
 
@@ -225,7 +226,8 @@ def _list() -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    markdown = build_report(args.runs, args.out, args.metric, tuple(args.welch) if args.welch else None)
+    pairs = [tuple(pair) for pair in args.welch] if args.welch else None
+    markdown = build_report(args.runs, args.out, args.metric, pairs)
     print(markdown)
     print(f"\nwritten to {args.out}/report.md")
     return 0

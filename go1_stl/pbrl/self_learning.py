@@ -7,8 +7,11 @@ to the disadvantageous store B_F. δ is either
 - "quantile": the cfg.delta_quantile quantile of the F of the last cfg.fitness_history trajectories
   that finished before the ones being classified (so a trajectory is advantageous when it is in about
   the top 1 − q of the recent ones, whatever the fitness scale; it is never compared with itself).
-  Until one trajectory has finished there is nothing to compare with: the first ones go to neither
-  store (their F starts the history).
+  Advantageous here means strictly above δ: on Meta-world most early episodes never move the object, so
+  their F ties at one value, which is then δ itself; "F ≥ δ" would put that tie, most of the history,
+  into B_S, and SL would teach that leaving the object alone beats moving it. Until one trajectory has
+  finished there is nothing to compare with: the first ones go to neither store (their F starts the
+  history).
 A trajectory recorded as failed (a fall: `record(..., failed=)`) goes to B_F whatever its F — our
 addition for tasks that can end early: a mean fitness would otherwise rank a good stance that ended
 in a fall with the ones that held.
@@ -203,8 +206,10 @@ class SelfLearning:
         else:
             if self.cfg.delta_mode == "success":
                 succeeded = finished.succeeded & ~finished.failed
+            elif self.cfg.delta_mode == "quantile":
+                succeeded = (fitness > self.delta) & ~finished.failed  # False while δ is NaN
             else:
-                succeeded = (fitness >= self.delta) & ~finished.failed  # False while δ is NaN
+                succeeded = (fitness >= self.delta) & ~finished.failed
             # Without a δ only a failed trajectory can be classified (B_F); the others go to neither store.
             classified = finished.failed | (self.cfg.delta_mode == "success" or not math.isnan(self.delta))
             advantageous = succeeded[owner]

@@ -73,7 +73,14 @@ def test_welch_line_in_report_for_two_seeded_methods(tmp_path):
         runs.append(run_dir)
     markdown = build_report(runs, tmp_path / "report", welch=("stl-pebble", "pebble"))
     t, p = welch_t_test(finals["stl-pebble"], finals["pebble"])
-    assert (
-        f"Welch's t-test on door-open, stl-pebble vs pebble: t = {t:.2f}, p = {p:.3g} (significant at 0.05)" in markdown
-    )
+    line = f"Welch's t-test on door-open, stl-pebble vs pebble: t = {t:.2f}, p = {p:.3g} (significant at 0.05)"
+    assert line in markdown
     assert "77.50 ± 17.08 (n=4, 20000 steps)" in markdown  # mean and sample std of the final values
+    # The command line takes several pairs: each gets its line.
+    from stl_bench.cli import main
+
+    out = tmp_path / "cli-report"
+    assert main(["report", *map(str, runs), "--out", str(out), "--welch", "stl-pebble", "pebble",
+                 "--welch", "pebble", "stl-pebble"]) == 0  # fmt: skip
+    written = (out / "report.md").read_text()
+    assert line in written and f"pebble vs stl-pebble: t = {-t:.2f}, p = {p:.3g}" in written

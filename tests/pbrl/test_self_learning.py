@@ -68,10 +68,21 @@ def _split_by_quantile(fitness_sequence: list[float], harvest_each: bool) -> tup
 def test_the_quantile_threshold_excludes_the_trajectory_it_classifies():
     """F = 1, 5, 3, 2, 4 one after another: the first has nothing to be compared with (neither store; the
     old rule put it in B_S, its own F being the whole history), then δ = median of the earlier F:
-    5 ≥ 1 (B_S), 3 ≥ median(1, 5) = 3 (B_S), 2 < 3 (B_F), 4 ≥ median(1, 5, 3, 2) = 2.5 (B_S)."""
+    5 > 1 (B_S), 3 = median(1, 5) = 3 (not above: B_F), 2 < 3 (B_F), 4 > median(1, 5, 3, 2) = 2.5 (B_S)."""
     success, failure, deltas = _split_by_quantile([1.0, 5.0, 3.0, 2.0, 4.0], harvest_each=True)
-    assert success == {1, 2, 4} and failure == {3}
+    assert success == {1, 4} and failure == {2, 3}
     assert deltas[1:] == [1.0, 3.0, 3.0, 2.5] and deltas[0] != deltas[0]  # NaN first
+
+
+def test_a_tie_at_the_quantile_goes_to_the_failure_store():
+    """Meta-world's early episodes: most leave the object where it was, so their F ties at one value, which
+    becomes δ. Only the episode that moved the object towards its goal is advantageous; the tie and the
+    episode that pushed it away are not (with "F ≥ δ" the whole tie went to B_S)."""
+    untouched, towards, away = -0.5, -0.25, -0.75
+    sequence = [untouched] * 6 + [towards, untouched, away, untouched]
+    success, failure, deltas = _split_by_quantile(sequence, harvest_each=True)
+    assert success == {6} and failure == {1, 2, 3, 4, 5, 7, 8, 9}
+    assert deltas[6] == untouched
 
 
 def test_trajectories_finishing_together_are_compared_with_earlier_ones_only():
