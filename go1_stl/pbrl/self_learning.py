@@ -1,8 +1,8 @@
 """The self-learning module (section 3.1, Algorithm 1, Eq. 9).
 
 Finished trajectories are scored by their fitness F(τ) = Σ_t f(s_t, a_t) ("sum", Eq. 6) or its
-per-step mean ("mean"); those with F(τ) ≥ δ give segments to the advantageous store B_S, the others
-to the disadvantageous store B_F. δ is either
+per-step mean ("mean"); those with F(τ) ≥ δ (> δ for "quantile") give segments to the advantageous
+store B_S, the others to the disadvantageous store B_F. δ is either
 - "fixed": cfg.delta, or
 - "quantile": the cfg.delta_quantile quantile of the F of the last cfg.fitness_history trajectories
   that finished before the ones being classified (so a trajectory is advantageous when it is in about
