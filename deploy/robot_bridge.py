@@ -252,8 +252,8 @@ class RobotBridge:
         self._state_ticks: collections.OrderedDict[int, tuple[int, int]] = collections.OrderedDict()
         """RobotState seq -> (its LowState's tick, its stamp)."""
         self._command_delays_ns: list[int] = []
-        self._bridge_hops_ns: list[int] = []
         self._hop_parts_ns: dict[str, list[int]] = {"state": [], "command": []}
+        """Per forwarded command (with `echo_tick`), the two parts of the bridge hop."""
         self._last_state_ns: int | None = None
         self._watch_ns: int | None = None
         self._later: list[tuple[str, tuple]] = []
@@ -483,10 +483,8 @@ class RobotBridge:
                     # The fake robot's tick is this host's monotonic clock in us.
                     tick_us, stamp_ns = answered
                     state_hop_ns = ((stamp_ns // 1000 - tick_us) % 2**32) * 1000
-                    command_hop_ns = sent_ns - self.safety.command_ns
-                    self._bridge_hops_ns.append(state_hop_ns + command_hop_ns)
                     self._hop_parts_ns["state"].append(state_hop_ns)
-                    self._hop_parts_ns["command"].append(command_hop_ns)
+                    self._hop_parts_ns["command"].append(sent_ns - self.safety.command_ns)
         self._log_later("low_cmd", payload, sent_ns)
         if self._logger is not None:
             self._mode_events(decision, sent_ns)
@@ -538,7 +536,8 @@ class RobotBridge:
     def _finish_stats(self) -> None:
         self.stats.trips = sorted(set(self.stats.trips))
         self.stats.command_to_packet_ms = latency_summary_ms(self._command_delays_ns)
-        self.stats.bridge_hop_ms = latency_summary_ms(self._bridge_hops_ns)
+        parts = self._hop_parts_ns
+        self.stats.bridge_hop_ms = latency_summary_ms([s + c for s, c in zip(parts["state"], parts["command"])])
         self.stats.bridge_hop_parts_ms = {part: latency_summary_ms(ns) for part, ns in self._hop_parts_ns.items()}
 
 
