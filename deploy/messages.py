@@ -6,13 +6,14 @@ Every message is a little-endian packed record: a 16-byte header followed by the
 
 `decode` validates the size, the version, the type, the enum fields, that every float is finite and
 the message's own physical checks (`Message.check`: a RobotState must be a state a Go1 can be in), and
-raises `MessageError` (one line) otherwise. Layouts are numpy structured dtypes, so
-a message is one `np.frombuffer` away from its fields; `describe_layout` documents them for the
-MCAP schema records.
+raises `MessageError` (one line) otherwise. Layouts are numpy structured dtypes (`describe_layout`
+documents them for the MCAP schema records); each message packs and unpacks through a
+`struct.Struct` derived from its dtype.
 """
 
 from __future__ import annotations
 
+import math
 import struct
 from dataclasses import dataclass, field
 from enum import IntEnum, IntFlag
@@ -149,18 +150,40 @@ def _zeros(n: int, dtype: str = "<f8") -> Any:
     return field(default_factory=lambda: np.zeros(n, dtype=dtype))
 
 
+_STRUCT_CODES = {
+    "|u1": "B",
+    "|i1": "b",
+    "<u2": "H",
+    "<i2": "h",
+    "<u4": "I",
+    "<i4": "i",
+    "<u8": "Q",
+    "<f4": "f",
+    "<f8": "d",
+}
+
+
 class Message:
     """Base of every message: `seq`, `stamp_ns` and the fields of `FIELDS` (same names as the
-    dataclass fields). Subclasses are dataclasses."""
+    dataclass fields). Subclasses are dataclasses.
+
+    A message is packed and unpacked with one `struct.Struct` derived from its numpy dtype (so the
+    layout has one definition): per message, one C call and plain Python on the values, instead of
+    a numpy call per field, which on a motor side's cold caches costs several times as much."""
 
     TYPE: ClassVar[MessageType]
     FIELDS: ClassVar[list[tuple]]
     ENUMS: ClassVar[dict[str, type]] = {}
     dtype: ClassVar[np.dtype]
     size: ClassVar[int]
-    _float_runs: ClassVar[list[tuple[int, int, str]]]
-    _array_fields: ClassVar[tuple[str, ...]]
-    _scalar_fields: ClassVar[tuple[str, ...]]
+    _struct: ClassVar[struct.Struct]
+    _fields: ClassVar[list[tuple[str, int, int | None, str]]]
+    """(name, first position in the unpacked tuple, number of values or None for a scalar, dtype)."""
+    _array_runs: ClassVar[list[tuple[int, int, str, list[tuple[str, int, int]]]]]
+    """Consecutive array fields of one dtype: (first position, end, dtype, [(name, start, end) in the run])."""
+    _float_fields: ClassVar[list[tuple[str, int, int]]]
+    _float32_fields: ClassVar[frozenset[str]]
+    _float_positions: ClassVar[list[int]]
 
     seq: int
     stamp_ns: int
@@ -169,50 +192,72 @@ class Message:
         super().__init_subclass__()
         cls.dtype = np.dtype(HEADER_DTYPE.descr + list(cls.FIELDS))
         cls.size = cls.dtype.itemsize
-        # Contiguous runs of same-typed float fields: one isfinite call per run when decoding.
-        runs: list[list] = []
-        for name in cls.dtype.names[len(HEADER_DTYPE.names) :]:
-            sub, offset = cls.dtype.fields[name][0], cls.dtype.fields[name][1]
-            if sub.base.kind != "f":
+        codes, fields, position = [], [], len(HEADER_DTYPE.names)
+        for spec in cls.FIELDS:
+            fmt = np.dtype(spec[1]).str
+            count = int(np.prod(spec[2])) if len(spec) > 2 else None
+            codes.append(f"{count or 1}{_STRUCT_CODES[fmt]}")
+            fields.append((spec[0], position, count, fmt))
+            position += count or 1
+        cls._struct = struct.Struct(_HEADER.format + "".join(codes))
+        assert cls._struct.size == cls.size, f"{cls.__name__}: struct and dtype disagree"
+        cls._fields = fields
+        runs: list[tuple[int, int, str, list[tuple[str, int, int]]]] = []
+        for name, first, count, fmt in fields:
+            if count is None:
                 continue
-            count = int(np.prod(sub.shape)) if sub.shape else 1
-            if runs and runs[-1][2] == sub.base.str and runs[-1][0] + runs[-1][1] * sub.base.itemsize == offset:
-                runs[-1][1] += count
+            if runs and runs[-1][2] == fmt and runs[-1][1] == first:
+                run_first, _, _, members = runs[-1]
+                runs[-1] = (
+                    run_first,
+                    first + count,
+                    fmt,
+                    [*members, (name, first - run_first, first - run_first + count)],
+                )
             else:
-                runs.append([offset, count, sub.base.str])
-        cls._float_runs = [tuple(r) for r in runs]
-        cls._array_fields = tuple(spec[0] for spec in cls.FIELDS if len(spec) > 2)
-        cls._scalar_fields = tuple(spec[0] for spec in cls.FIELDS if len(spec) == 2)
+                runs.append((first, first + count, fmt, [(name, 0, count)]))
+        cls._array_runs = runs
+        cls._float_fields = [(n, f, f + (c or 1)) for n, f, c, fmt in fields if fmt in ("<f4", "<f8")]
+        cls._float32_fields = frozenset(n for n, _, _, fmt in fields if fmt == "<f4")
+        cls._float_positions = [i for _, first, end in cls._float_fields for i in range(first, end)]
 
     def encode(self) -> bytes:
-        record = np.zeros((), dtype=self.dtype)
-        record["version"] = PROTOCOL_VERSION
-        record["msg_type"] = int(self.TYPE)
-        record["seq"] = self.seq
-        record["stamp_ns"] = self.stamp_ns
-        for spec in self.FIELDS:
-            record[spec[0]] = getattr(self, spec[0])
-        return record.tobytes()
+        values: list = [PROTOCOL_VERSION, int(self.TYPE), self.seq, self.stamp_ns]
+        for name, _, count, _ in self._fields:
+            value = getattr(self, name)
+            if name in self._float32_fields:
+                # Through float32 as numpy casts it (out of range -> inf), which struct refuses to do.
+                value = np.asarray(value, dtype=np.float32).tolist()
+            if count is None:
+                values.append(value)
+            else:
+                values.extend(value.tolist() if isinstance(value, np.ndarray) else value)
+        return self._struct.pack(*values)
 
     @classmethod
     def decode(cls: type[_M], payload: bytes | bytearray | memoryview) -> _M:
         name = cls.__name__
         if len(payload) != cls.size:
             raise MessageError(f"{name}: payload is {len(payload)} bytes, expected {cls.size}")
-        version, msg_type, seq, stamp_ns = _HEADER.unpack_from(payload)
+        v = cls._struct.unpack_from(payload)
+        version, msg_type, seq, stamp_ns = v[:4]
         if version != PROTOCOL_VERSION:
             raise MessageError(f"{name}: protocol version {version}, expected {PROTOCOL_VERSION}")
         if msg_type != cls.TYPE:
             raise MessageError(f"{name}: message type {msg_type}, expected {int(cls.TYPE)}")
-        for offset, count, fmt in cls._float_runs:
-            if not np.isfinite(np.frombuffer(payload, fmt, count, offset)).all():
-                raise MessageError(f"{name}: field '{cls._first_nonfinite(payload)}' is not finite")
-        record = np.frombuffer(payload, dtype=cls.dtype, count=1)[0]
+        # A sum of finite floats is finite unless it overflows; only then is each value looked at.
+        if not math.isfinite(sum([v[i] for i in cls._float_positions])):
+            for key, first, end in cls._float_fields:
+                if not all(map(math.isfinite, v[first:end])):
+                    raise MessageError(f"{name}: field '{key}' is not finite")
         values: dict[str, Any] = {"seq": seq, "stamp_ns": stamp_ns}
-        for key in cls._array_fields:
-            values[key] = record[key].copy()
-        for key in cls._scalar_fields:
-            values[key] = record[key].item()
+        for key, first, count, _ in cls._fields:
+            if count is None:
+                values[key] = v[first]
+        for first, end, fmt, members in cls._array_runs:
+            run = np.array(v[first:end], dtype=fmt)
+            for key, start, stop in members:
+                values[key] = run[start:stop]
         for key, enum in cls.ENUMS.items():
             if values[key] not in enum._value2member_map_:
                 raise MessageError(f"{name}: field '{key}' = {values[key]} is not a valid {enum.__name__}")
@@ -222,11 +267,6 @@ class Message:
 
     def check(self) -> None:
         """Physical plausibility beyond the layout; raises MessageError (decode calls it)."""
-
-    @classmethod
-    def _first_nonfinite(cls, payload: bytes | bytearray | memoryview) -> str:
-        record = np.frombuffer(payload, dtype=cls.dtype, count=1)[0]
-        return next(s[0] for s in cls.FIELDS if record[s[0]].dtype.kind == "f" and not np.isfinite(record[s[0]]).all())
 
 
 @dataclass

@@ -58,6 +58,43 @@ def test_round_trip(cls):
     assert type(decode_any(payload)) is cls
 
 
+def numpy_record_bytes(msg) -> bytes:
+    """The reference encoding: the message's numpy dtype, filled field by field."""
+    record = np.zeros((), dtype=msg.dtype)
+    record["version"], record["msg_type"] = PROTOCOL_VERSION, int(msg.TYPE)
+    record["seq"], record["stamp_ns"] = msg.seq, msg.stamp_ns
+    for name, *_ in msg.FIELDS:
+        record[name] = getattr(msg, name)
+    return record.tobytes()
+
+
+@pytest.mark.parametrize("cls", list(MESSAGE_TYPES.values()), ids=lambda c: c.__name__)
+def test_encoding_matches_the_numpy_layout(cls):
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        msg = random_message(cls, rng)
+        assert msg.encode() == numpy_record_bytes(msg)
+
+
+def test_huge_finite_values_are_accepted():
+    # Their sum overflows to inf: the decoder must then look at each value, not reject the message.
+    msg = random_message(JointCommand, np.random.default_rng(3))
+    msg.q_des_rad[:2] = 1.7e308
+    back = JointCommand.decode(msg.encode())
+    np.testing.assert_array_equal(back.q_des_rad, msg.q_des_rad)
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered in cast:RuntimeWarning")
+def test_float32_fields_saturate_like_numpy():
+    msg = random_message(Telemetry, np.random.default_rng(5))
+    msg.obs = msg.obs.astype(np.float64)
+    msg.obs[0] = 1e39
+    payload = msg.encode()
+    assert payload == numpy_record_bytes(msg)
+    with pytest.raises(MessageError, match="field 'obs' is not finite"):
+        Telemetry.decode(payload)
+
+
 def test_layout_matches_the_policy_contract():
     assert Telemetry.dtype["obs"].shape == (POLICY_OBS_DIM,)
     assert Telemetry.dtype["action"].shape == (ACTION_DIM,)
