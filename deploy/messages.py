@@ -229,7 +229,7 @@ class Message:
                 # Through float32 as numpy casts it (out of range -> inf), which struct refuses to do.
                 value = np.asarray(value, dtype=np.float32).tolist()
             if count is None:
-                values.append(value)
+                values.append(value.item() if isinstance(value, np.generic) else value)
             else:
                 values.extend(value.tolist() if isinstance(value, np.ndarray) else value)
         return self._struct.pack(*values)

@@ -76,6 +76,12 @@ def test_encoding_matches_the_numpy_layout(cls):
         assert msg.encode() == numpy_record_bytes(msg)
 
 
+def test_numpy_scalars_encode_like_python_ones():
+    msg = random_message(Telemetry, np.random.default_rng(2))
+    msg.tick, msg.mode, msg.est_base_height_m = np.uint32(7), np.bool_(True), np.float32(0.25)
+    assert msg.encode() == numpy_record_bytes(msg)
+
+
 def test_huge_finite_values_are_accepted():
     # Their sum overflows to inf: the decoder must then look at each value, not reject the message.
     msg = random_message(JointCommand, np.random.default_rng(3))
