@@ -21,6 +21,7 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
+from deploy.struct_codes import STRUCT_CODES
 from go1_stl.contract.errors import UserError
 from robots.go1 import constants as robot
 
@@ -150,19 +151,6 @@ def _zeros(n: int, dtype: str = "<f8") -> Any:
     return field(default_factory=lambda: np.zeros(n, dtype=dtype))
 
 
-_STRUCT_CODES = {
-    "|u1": "B",
-    "|i1": "b",
-    "<u2": "H",
-    "<i2": "h",
-    "<u4": "I",
-    "<i4": "i",
-    "<u8": "Q",
-    "<f4": "f",
-    "<f8": "d",
-}
-
-
 class Message:
     """Base of every message: `seq`, `stamp_ns` and the fields of `FIELDS` (same names as the
     dataclass fields). Subclasses are dataclasses.
@@ -196,7 +184,7 @@ class Message:
         for spec in cls.FIELDS:
             fmt = np.dtype(spec[1]).str
             count = int(np.prod(spec[2])) if len(spec) > 2 else None
-            codes.append(f"{count or 1}{_STRUCT_CODES[fmt]}")
+            codes.append(f"{count or 1}{STRUCT_CODES[fmt]}")
             fields.append((spec[0], position, count, fmt))
             position += count or 1
         cls._struct = struct.Struct(_HEADER.format + "".join(codes))

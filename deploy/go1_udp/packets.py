@@ -25,6 +25,7 @@ import numpy as np
 from deploy.go1_udp import layout, wire_layout
 from deploy.go1_udp.crc import CRC_VARIANTS, encrypt_crc, packet_crc
 from deploy.go1_udp.layout import HEAD, LOWLEVEL, MOTOR_MODE_SERVO, MOTOR_SLOT
+from deploy.struct_codes import STRUCT_CODES
 from robots.go1 import constants as robot
 
 NJ = robot.NUM_JOINTS
@@ -82,7 +83,6 @@ class LowState:
     wireless_remote: bytes = bytes(40)
 
 
-_STRUCT_CODES = {"|u1": "B", "|i1": "b", "<u2": "H", "<i2": "h", "<u4": "I", "<i4": "i", "<f4": "f"}
 _INT_RANGE = {"<i2": (-(2**15), 2**15 - 1), "<u2": (0, 2**16 - 1)}
 
 
@@ -95,7 +95,7 @@ def _flatten(dtype: np.dtype, prefix: str, codes: list[str], index: dict[str, tu
         count = int(np.prod(sub.shape)) if sub.shape else 1
         first = position
         if sub.base.names is None:
-            codes.append(f"{count}{_STRUCT_CODES[sub.base.str]}")
+            codes.append(f"{count}{STRUCT_CODES[sub.base.str]}")
             position += count
         else:
             for i in range(count):
