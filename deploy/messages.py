@@ -21,7 +21,7 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
-from deploy.struct_codes import STRUCT_CODES
+from deploy.dtype_struct import struct_of
 from go1_stl.contract.errors import UserError
 from robots.go1 import constants as robot
 
@@ -33,7 +33,6 @@ _OBS_DIM = 45
 """go1_stl.contract.observation.POLICY_OBS_DIM; checked by the tests (deploy does not import the trainer)."""
 
 HEADER_DTYPE = np.dtype([("version", "<u2"), ("msg_type", "<u2"), ("seq", "<u4"), ("stamp_ns", "<u8")])
-_HEADER = struct.Struct("<HHIQ")
 
 
 class MessageError(UserError):
@@ -167,7 +166,7 @@ class Message:
     _struct: ClassVar[struct.Struct]
     _fields: ClassVar[list[tuple[str, int, int | None, str]]]
     """(name, first position in the unpacked tuple, number of values or None for a scalar, dtype)."""
-    _array_runs: ClassVar[list[tuple[int, int, str, list[tuple[str, int, int]]]]]
+    _array_runs: ClassVar[list[list]]
     """Consecutive array fields of one dtype: (first position, end, dtype, [(name, start, end) in the run])."""
     _float_fields: ClassVar[list[tuple[str, int, int]]]
     _float32_fields: ClassVar[frozenset[str]]
@@ -180,30 +179,20 @@ class Message:
         super().__init_subclass__()
         cls.dtype = np.dtype(HEADER_DTYPE.descr + list(cls.FIELDS))
         cls.size = cls.dtype.itemsize
-        codes, fields, position = [], [], len(HEADER_DTYPE.names)
-        for spec in cls.FIELDS:
-            fmt = np.dtype(spec[1]).str
-            count = int(np.prod(spec[2])) if len(spec) > 2 else None
-            codes.append(f"{count or 1}{STRUCT_CODES[fmt]}")
-            fields.append((spec[0], position, count, fmt))
-            position += count or 1
-        cls._struct = struct.Struct(_HEADER.format + "".join(codes))
-        assert cls._struct.size == cls.size, f"{cls.__name__}: struct and dtype disagree"
-        cls._fields = fields
-        runs: list[tuple[int, int, str, list[tuple[str, int, int]]]] = []
+        cls._struct, index, _ = struct_of(cls.dtype)
+        cls._fields = fields = [
+            (spec[0], index[spec[0]][0], index[spec[0]][1] if len(spec) > 2 else None, np.dtype(spec[1]).str)
+            for spec in cls.FIELDS
+        ]
+        runs: list[list] = []
         for name, first, count, fmt in fields:
             if count is None:
                 continue
-            if runs and runs[-1][2] == fmt and runs[-1][1] == first:
-                run_first, _, _, members = runs[-1]
-                runs[-1] = (
-                    run_first,
-                    first + count,
-                    fmt,
-                    [*members, (name, first - run_first, first - run_first + count)],
-                )
-            else:
-                runs.append((first, first + count, fmt, [(name, 0, count)]))
+            if not (runs and runs[-1][2] == fmt and runs[-1][1] == first):
+                runs.append([first, first, fmt, []])
+            run = runs[-1]
+            run[1] = first + count
+            run[3].append((name, first - run[0], first - run[0] + count))
         cls._array_runs = runs
         cls._float_fields = [(n, f, f + (c or 1)) for n, f, c, fmt in fields if fmt in ("<f4", "<f8")]
         cls._float32_fields = frozenset(n for n, _, _, fmt in fields if fmt == "<f4")

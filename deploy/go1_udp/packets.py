@@ -15,17 +15,16 @@ truncates towards zero (the magnitude never grows) and saturates at the integer'
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass, field
 from functools import partial
 from operator import itemgetter
 
 import numpy as np
 
+from deploy.dtype_struct import struct_of
 from deploy.go1_udp import layout, wire_layout
 from deploy.go1_udp.crc import CRC_VARIANTS, encrypt_crc, packet_crc
 from deploy.go1_udp.layout import HEAD, LOWLEVEL, MOTOR_MODE_SERVO, MOTOR_SLOT
-from deploy.struct_codes import STRUCT_CODES
 from robots.go1 import constants as robot
 
 NJ = robot.NUM_JOINTS
@@ -86,24 +85,6 @@ class LowState:
 _INT_RANGE = {"<i2": (-(2**15), 2**15 - 1), "<u2": (0, 2**16 - 1)}
 
 
-def _flatten(dtype: np.dtype, prefix: str, codes: list[str], index: dict[str, tuple[int, int]], position: int) -> int:
-    """Append the struct codes of `dtype`'s scalars from tuple position `position`; index[field] =
-    (first position, number of scalars). Returns the position after the last scalar."""
-    for name in dtype.names:
-        sub = dtype.fields[name][0]
-        key = f"{prefix}{name}"
-        count = int(np.prod(sub.shape)) if sub.shape else 1
-        first = position
-        if sub.base.names is None:
-            codes.append(f"{count}{STRUCT_CODES[sub.base.str]}")
-            position += count
-        else:
-            for i in range(count):
-                position = _flatten(sub.base, f"{key}[{i}]." if sub.shape else f"{key}.", codes, index, position)
-        index[key] = (first, position - first)
-    return position
-
-
 class _Codec:
     """One packet layout as a precompiled `struct` format of all its scalars (derived from the numpy
     dtype, so the layout has one definition), and where each field's values sit in the unpacked
@@ -126,11 +107,7 @@ class _Codec:
         self.name = name
         self.dtype = dtype
         self.size = dtype.itemsize
-        codes: list[str] = []
-        self.index: dict[str, tuple[int, int]] = {}
-        n_values = _flatten(dtype, "", codes, self.index, 0)
-        self.struct = struct.Struct("<" + "".join(codes))
-        assert self.struct.size == self.size
+        self.struct, self.index, n_values = struct_of(dtype)
         self._motors = motors
         self.template = [0] * n_values
         for key, value in template.items():
