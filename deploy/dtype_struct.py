@@ -7,7 +7,7 @@ import struct
 
 import numpy as np
 
-STRUCT_CODES = {
+_STRUCT_CODES = {
     "|u1": "B",
     "|i1": "b",
     "<u2": "H",
@@ -30,7 +30,7 @@ def _flatten(dtype: np.dtype, prefix: str, codes: list[str], index: dict[str, tu
         count = int(np.prod(sub.shape)) if sub.shape else 1
         first = position
         if sub.base.names is None:
-            codes.append(f"{count}{STRUCT_CODES[sub.base.str]}")
+            codes.append(f"{count}{_STRUCT_CODES[sub.base.str]}")
             position += count
         else:
             for i in range(count):
